@@ -1,0 +1,260 @@
+"""The PettingZoo parallel env that every cmarl task is: one episode of a batched task.
+
+Subclasses only name their :class:`~cmarl_envs.core.task.BatchedTask` in ``task_class``;
+everything else (spaces, contexts, masks, limits, infos, bad-input errors) is here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+from pettingzoo import ParallelEnv
+
+from cmarl_envs.core.context import ContextFeature, Selector, context_space
+from cmarl_envs.core.engine import ContextualBatch
+from cmarl_envs.core.task import BatchedTask
+
+
+def observation_box(obs_dim: int) -> spaces.Box:
+    """The flat float32 observation space of one agent."""
+    return spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
+
+
+def action_space_of(task: BatchedTask) -> spaces.Space:
+    """One agent's action space: ``Discrete(A)``, or ``Box(-1, 1)`` for continuous tasks."""
+    if task.continuous_shape is not None:
+        return spaces.Box(-1.0, 1.0, shape=task.continuous_shape, dtype=np.float32)
+    return spaces.Discrete(task.n_actions)
+
+
+class CMARLParallelEnv(ParallelEnv):
+    """A contextual cooperative task as a PettingZoo ``ParallelEnv``.
+
+    :param context_distribution: ``"train"`` (default) or ``"test"``, disjoint ranges.
+    :param contexts: CARL-style ``{id: partial_context}``; missing features are drawn
+        from ``context_distribution``.
+    :param context_selector: ``"round_robin"``, ``"random"``, ``"static"`` or a callable.
+    :param hide_context: agents observe no context (default ``True``).
+    :param obs_context_features: features appended to each observation.
+    :param permute_agents: shuffle the name-to-entity map each episode (default ``True``).
+    :param max_cycles: time limit in steps (the task's default when ``None``).
+    :param action_mask_in_obs: observations are ``Dict(observation, action_mask)``.
+    :param render_mode: ``None`` or ``"rgb_array"``.
+    :param task_kwargs: the task's own arguments.
+    """
+
+    task_class: ClassVar[type[BatchedTask]]
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "name": "cmarl", "render_fps": 10}
+
+    def __init__(
+        self,
+        *,
+        context_distribution: str = "train",
+        contexts: Mapping[Any, Mapping[str, Any]] | None = None,
+        context_selector: Selector = "round_robin",
+        hide_context: bool = True,
+        obs_context_features: Sequence[str] | None = None,
+        permute_agents: bool = True,
+        max_cycles: int | None = None,
+        action_mask_in_obs: bool = False,
+        render_mode: str | None = None,
+        **task_kwargs: Any,
+    ) -> None:
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode={render_mode!r}: expected None or 'rgb_array'")
+        task = self.task_class(num_envs=1, **task_kwargs)
+        if action_mask_in_obs and task.continuous_shape is not None:
+            raise ValueError("action_mask_in_obs=True needs discrete actions: continuous actions have no mask")
+        self.engine = ContextualBatch(
+            task,
+            context_distribution=context_distribution,
+            contexts=contexts,
+            context_selector=context_selector,
+            hide_context=hide_context,
+            obs_context_features=obs_context_features,
+            permute_agents=permute_agents,
+            max_cycles=max_cycles,
+        )
+        self.task = task
+        self.render_mode = render_mode
+        self.action_mask_in_obs = action_mask_in_obs
+        self.possible_agents = list(self.engine.agent_names)
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.n_agents, self.n_actions = task.n_agents, task.n_actions
+        self.obs_dim, self.state_dim = self.engine.obs_dim, task.state_dim
+        self.max_cycles = self.engine.max_cycles
+        flat = observation_box(self.obs_dim)
+        if action_mask_in_obs:
+            mask = spaces.Box(0, 1, shape=(task.n_actions,), dtype=np.int8)
+            obs_space: spaces.Space = spaces.Dict({"observation": flat, "action_mask": mask})
+        else:
+            obs_space = flat
+        self._observation_spaces = {a: obs_space for a in self.possible_agents}
+        self._action_spaces = {a: action_space_of(task) for a in self.possible_agents}
+        self.state_space = spaces.Box(-np.inf, np.inf, shape=(task.state_dim,), dtype=np.float32)
+        self.context_space = context_space(task.features)
+        self._started = False
+
+    # ------------------------------------------------------------------ spaces
+    def observation_space(self, agent: str) -> spaces.Space:
+        """The observation space of ``agent`` (the same object on every call)."""
+        return self._observation_spaces[self._check_name(agent)]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        """The action space of ``agent`` (the same object on every call)."""
+        return self._action_spaces[self._check_name(agent)]
+
+    def get_context_features(self) -> tuple[ContextFeature, ...]:
+        """The task's declared context features."""
+        return self.task.features
+
+    @property
+    def context(self) -> dict[str, Any]:
+        """The ground-truth context of the current episode (JSON-serialisable)."""
+        self._require_reset()
+        return self.engine.contexts[0]
+
+    @property
+    def context_id(self) -> str:
+        """The id of the current episode's context."""
+        self._require_reset()
+        return self.engine.context_ids[0]
+
+    @property
+    def num_steps(self) -> int:
+        """Steps taken in the current episode."""
+        return int(self.engine.steps[0])
+
+    # ----------------------------------------------------------------- episode
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+        """Start an episode; ``options={"context": {...}}`` pins features for it only."""
+        pinned = (options or {}).get("context")
+        self.engine.reset([0], seeds=[seed], pinned=[pinned])
+        self._started = True
+        self.agents = list(self.possible_agents)
+        return self._observations(), self._infos(final=False)
+
+    def step(
+        self, actions: Mapping[str, Any]
+    ) -> tuple[dict[str, Any], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]:
+        """Advance one step with an action for every live agent."""
+        self._require_reset()
+        if not self.agents:
+            raise RuntimeError("step() called after the episode ended: call reset() first")
+        self.engine.step(self._action_array(actions))
+        eng = self.engine
+        reward = float(eng.reward[0])
+        term, trunc = bool(eng.terminated[0]), bool(eng.truncated[0])
+        obs, infos = self._observations(), self._infos(final=term or trunc)
+        rewards = {a: reward for a in self.agents}
+        terminations = {a: term for a in self.agents}
+        truncations = {a: trunc for a in self.agents}
+        if term or trunc:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def _action_array(self, actions: Mapping[str, Any]) -> NDArray[Any]:
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+        for name in actions:
+            self._check_name(name)
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"no action given for live agent(s) {missing}; every live agent must act")
+        task = self.task
+        if task.continuous_shape is not None:
+            out = np.zeros((1, self.n_agents, *task.continuous_shape), np.float32)
+            for name, a in actions.items():
+                arr = np.asarray(a, dtype=np.float32)
+                if arr.shape != task.continuous_shape:
+                    raise ValueError(f"{name}: action {a!r} has shape {arr.shape}, expected {task.continuous_shape}")
+                out[0, self._index[name]] = arr
+            return out
+        out = np.zeros((1, self.n_agents), np.int64)
+        for name, a in actions.items():
+            arr = np.asarray(a)
+            if arr.ndim != 0 or not np.issubdtype(arr.dtype, np.integer):
+                raise ValueError(f"{name}: action {a!r} is not an integer in Discrete({self.n_actions})")
+            out[0, self._index[name]] = int(arr)
+        return out
+
+    def _observations(self) -> dict[str, Any]:
+        obs = self.engine.observations()[0]
+        if self.action_mask_in_obs:
+            masks = self.engine.action_masks()[0]
+            return {a: {"observation": obs[i], "action_mask": masks[i]} for i, a in enumerate(self.possible_agents)}
+        return {a: obs[i] for i, a in enumerate(self.possible_agents)}
+
+    def _infos(self, final: bool) -> dict[str, dict[str, Any]]:
+        eng = self.engine
+        individual = eng.individual_rewards()[0]
+        masks = eng.action_masks()[0] if self.task.continuous_shape is None else None
+        phase = eng.context_phase(0)
+        episode = eng.episode_info(0) if final else None
+        infos = {}
+        for i, a in enumerate(self.possible_agents):
+            info: dict[str, Any] = {"context_id": eng.context_ids[0], "individual_reward": float(individual[i])}
+            if masks is not None:
+                info["action_mask"] = masks[i]
+            if phase is not None:
+                info["context_phase"] = phase
+            if episode is not None:
+                info["episode"] = dict(episode)
+            infos[a] = info
+        return infos
+
+    def state(self) -> NDArray[np.float32]:
+        """The global state, a flat float32 array."""
+        self._require_reset()
+        return self.engine.state()[0]
+
+    def metrics(self) -> dict[str, Any]:
+        """Statistics of the current (or just finished) episode."""
+        self._require_reset()
+        return self.engine.episode_info(0)
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """An ``HxWx3`` uint8 frame when ``render_mode="rgb_array"``."""
+        if self.render_mode is None:
+            return None
+        self._require_reset()
+        return self.task.render(0, self.engine.entity_labels(0))
+
+    def close(self) -> None:
+        """Release the simulator."""
+        self.task.close()
+
+    # ------------------------------------------------------------------ checks
+    def _check_name(self, agent: str) -> str:
+        if agent not in self._index:
+            raise ValueError(f"unknown agent {agent!r}: this env's agents are {self.possible_agents}")
+        return agent
+
+    def _require_reset(self) -> None:
+        if not self._started:
+            raise RuntimeError("call reset() before using the env")
+
+
+def module_api(env_class: type[CMARLParallelEnv]) -> tuple[Any, Any, Any]:
+    """``(parallel_env, env, raw_env)`` for a versioned task module, PettingZoo style."""
+    from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrapper
+
+    def parallel_env(**kwargs: Any) -> CMARLParallelEnv:
+        return env_class(**kwargs)
+
+    def env(**kwargs: Any) -> Any:
+        return parallel_to_aec(env_class(**kwargs))
+
+    def raw_env(**kwargs: Any) -> Any:
+        return parallel_to_aec_wrapper(env_class(**kwargs))
+
+    for f, what in ((parallel_env, "ParallelEnv"), (env, "AEC env (order-enforcing)"), (raw_env, "unwrapped AEC env")):
+        f.__doc__ = f"{env_class.metadata['name']} as a {what}; see :class:`{env_class.__name__}`."
+    return parallel_env, env, raw_env

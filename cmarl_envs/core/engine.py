@@ -1,0 +1,249 @@
+"""Bookkeeping shared by every task: contexts, agent permutation, masks, limits, statistics.
+
+:class:`ContextualBatch` wraps a :class:`~cmarl_envs.core.task.BatchedTask` and speaks in
+agent-name order. The PettingZoo env drives it with one episode, the native vector env
+with many; both therefore reject the same bad input with the same messages.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from numpy.typing import NDArray
+
+from cmarl_envs.core.context import ContextSampler, Selector
+from cmarl_envs.core.task import BatchedTask
+
+_RESERVED_CONTEXT_KEYS = ("agent_to_entity",)
+
+
+class ContextualBatch:
+    """B contextual episodes of one task, in agent-name order.
+
+    :param task: the batched task (its ``num_envs`` is B).
+    :param context_distribution: ``"train"`` or ``"test"``.
+    :param contexts: optional CARL-style ``{id: partial_context}`` set.
+    :param context_selector: how ``contexts`` are chosen at each reset.
+    :param hide_context: agents observe no context feature (unless ``obs_context_features``).
+    :param obs_context_features: features appended to every observation.
+    :param permute_agents: shuffle which entity stands behind each agent name per episode.
+    :param max_cycles: time limit in steps; reaching it truncates.
+    """
+
+    def __init__(
+        self,
+        task: BatchedTask,
+        *,
+        context_distribution: str = "train",
+        contexts: Mapping[Any, Mapping[str, Any]] | None = None,
+        context_selector: Selector = "round_robin",
+        hide_context: bool = True,
+        obs_context_features: Sequence[str] | None = None,
+        permute_agents: bool = True,
+        max_cycles: int | None = None,
+    ) -> None:
+        self.task = task
+        B, n = task.num_envs, task.n_agents
+        self.num_envs, self.n_agents, self.n_actions = B, n, task.n_actions
+        self.agent_names = [f"agent_{i}" for i in range(n)]
+        self.features = {f.name: f for f in task.features}
+        self.samplers = [
+            ContextSampler(task.features, context_distribution, contexts, context_selector) for _ in range(B)
+        ]
+        self.context_distribution = context_distribution
+        self.permute_agents = bool(permute_agents)
+        self.max_cycles = task.default_max_cycles if max_cycles is None else int(max_cycles)
+        if self.max_cycles < 1:
+            raise ValueError(f"max_cycles={max_cycles}: expected a positive number of steps")
+        shown = (
+            obs_context_features if obs_context_features is not None else ([] if hide_context else list(self.features))
+        )
+        for name in shown:
+            if name not in self.features:
+                raise ValueError(
+                    f"obs_context_features: unknown feature {name!r}; this task has {sorted(self.features)}"
+                )
+        self.shown_features = list(shown)
+        self.obs_dim = task.obs_dim + sum(self.features[f].obs_size for f in self.shown_features)
+
+        self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(B)]
+        self.agent_to_entity = np.tile(np.arange(n), (B, 1))
+        task.bind_agents(self.agent_to_entity)
+        self.contexts: list[dict[str, Any]] = [{} for _ in range(B)]
+        self.context_ids: list[str] = [""] * B
+        self.schedules: list[list[dict[str, Any]] | None] = [None] * B
+        self._context_obs = np.zeros((B, n, self.obs_dim - task.obs_dim), np.float32)
+        self.steps = np.zeros(B, np.int64)
+        self.returns = np.zeros(B, np.float64)
+        self.done = np.ones(B, bool)
+        self.terminated = np.zeros(B, bool)
+        self.truncated = np.zeros(B, bool)
+        self.reward = np.zeros(B, np.float64)
+
+    # -------------------------------------------------------------------- reset
+    def reset(
+        self,
+        env_ids: Sequence[int] | NDArray[np.int64],
+        seeds: Sequence[int | None] | None = None,
+        pinned: Sequence[Mapping[str, Any] | None] | None = None,
+    ) -> None:
+        """Start new episodes in ``env_ids``, reseeding those given a seed."""
+        env_ids = np.asarray(env_ids, dtype=np.int64)
+        new_contexts = []
+        for k, b in enumerate(env_ids):
+            if seeds is not None and seeds[k] is not None:
+                self.rngs[b] = seeding.np_random(int(seeds[k]))[0]
+            new_contexts.append(self._draw_context(int(b), None if pinned is None else pinned[k]))
+        self.task.reset_envs(env_ids, new_contexts)
+        self.steps[env_ids] = 0
+        self.returns[env_ids] = 0.0
+        self.reward[env_ids] = 0.0
+        self.done[env_ids] = False
+        self.terminated[env_ids] = False
+        self.truncated[env_ids] = False
+
+    def _draw_context(self, b: int, pinned: Mapping[str, Any] | None) -> dict[str, Any]:
+        rng = self.rngs[b]
+        pinned = dict(pinned) if pinned is not None else None
+        perm = pinned.pop("agent_to_entity", None) if pinned is not None else None
+        values, cid = self.samplers[b].next(rng, pinned)
+        if perm is not None:
+            perm = self._check_permutation(perm)
+        elif self.permute_agents:
+            perm = rng.permutation(self.n_agents)
+        else:
+            perm = np.arange(self.n_agents)
+        self.agent_to_entity[b] = perm
+        context = dict(values)
+        context["agent_to_entity"] = [int(j) for j in perm]
+        schedule = self.task.schedule(values)
+        if schedule is not None:
+            context["schedule"] = schedule
+        self.contexts[b], self.context_ids[b], self.schedules[b] = context, cid, schedule
+        self._context_obs[b] = self._context_observation(values, perm)
+        return values
+
+    def _check_permutation(self, perm: Any) -> NDArray[np.int64]:
+        arr = np.asarray(perm)
+        if arr.shape != (self.n_agents,) or sorted(arr.tolist()) != list(range(self.n_agents)):
+            raise ValueError(f"context 'agent_to_entity' = {perm!r}: expected a permutation of range({self.n_agents})")
+        return arr.astype(np.int64)
+
+    def _context_observation(self, values: Mapping[str, Any], perm: NDArray[np.int64]) -> NDArray[np.float32]:
+        cols = []
+        for name in self.shown_features:
+            f, v = self.features[name], np.asarray(values[name], np.float32)
+            if f.size is None:
+                cols.append(np.full((self.n_agents, 1), v, np.float32))
+            elif f.per_agent:
+                cols.append(v[perm][:, None])
+            else:
+                cols.append(np.tile(v, (self.n_agents, 1)))
+        if not cols:
+            return np.zeros((self.n_agents, 0), np.float32)
+        return np.concatenate(cols, axis=1)
+
+    # --------------------------------------------------------------------- step
+    def step(self, actions: NDArray[Any]) -> None:
+        """Advance every episode; ``actions`` is ``[B, n]`` (or ``[B, n, d]``) in name order.
+
+        Episodes already done are stepped too (their results are ignored): a vector env
+        resets them right after.
+        """
+        self.check_actions(actions)
+        entity_actions = np.empty_like(actions)
+        rows = np.arange(self.num_envs)[:, None]
+        entity_actions[rows, self.agent_to_entity] = actions
+        self.task.step(entity_actions)
+        live = ~self.done
+        self.steps[live] += 1
+        self.reward = np.where(live, self.task.team_reward(), 0.0)
+        self.returns[live] += self.reward[live]
+        self.terminated = live & self.task.terminated()
+        self.truncated = live & ~self.terminated & (self.steps >= self.max_cycles)
+        self.done |= self.terminated | self.truncated
+
+    def check_actions(self, actions: NDArray[Any], env_ids: NDArray[np.bool_] | None = None) -> None:
+        """Raise ``ValueError`` naming the agent for an action outside its space or masked."""
+        live = ~self.done if env_ids is None else env_ids
+        task = self.task
+        if task.continuous_shape is not None:
+            want = (self.num_envs, self.n_agents, *task.continuous_shape)
+            if actions.shape != want:
+                raise ValueError(f"actions have shape {actions.shape}, expected {want}")
+            bad = ~(np.isfinite(actions) & (actions >= -1.0) & (actions <= 1.0))
+            bad = bad.reshape(self.num_envs, self.n_agents, -1).any(-1) & live[:, None]
+            if bad.any():
+                b, i = np.argwhere(bad)[0]
+                raise ValueError(
+                    self._where(b, i)
+                    + f"action {actions[b, i].tolist()} is outside Box(-1, 1, {task.continuous_shape})"
+                )
+            return
+        if actions.shape != (self.num_envs, self.n_agents):
+            raise ValueError(f"actions have shape {actions.shape}, expected {(self.num_envs, self.n_agents)}")
+        if not np.issubdtype(actions.dtype, np.integer):
+            raise ValueError(f"discrete actions must be integers, got dtype {actions.dtype}")
+        bad = ((actions < 0) | (actions >= self.n_actions)) & live[:, None]
+        if bad.any():
+            b, i = np.argwhere(bad)[0]
+            raise ValueError(self._where(b, i) + f"action {int(actions[b, i])} is outside Discrete({self.n_actions})")
+        masks = self.action_masks()
+        safe = np.clip(actions, 0, self.n_actions - 1)
+        allowed = np.take_along_axis(masks, safe[..., None], axis=2)[..., 0].astype(bool)
+        forbidden = ~allowed & live[:, None]
+        if forbidden.any():
+            b, i = np.argwhere(forbidden)[0]
+            ok = np.flatnonzero(masks[b, i]).tolist()
+            raise ValueError(self._where(b, i) + f"action {int(actions[b, i])} is masked out; allowed actions are {ok}")
+
+    def _where(self, b: int, i: int) -> str:
+        env = f"env {b}, " if self.num_envs > 1 else ""
+        return f"{env}{self.agent_names[i]}: "
+
+    # ------------------------------------------------------------------ getters
+    def observations(self) -> NDArray[np.float32]:
+        """``[B, n, obs_dim]`` observations by agent name, shown context appended."""
+        obs = self.task.by_agent(self.task.observations())
+        if self._context_obs.shape[2] == 0:
+            return obs.astype(np.float32, copy=False)
+        return np.concatenate([obs, self._context_obs], axis=2).astype(np.float32, copy=False)
+
+    def action_masks(self) -> NDArray[np.int8]:
+        """``[B, n, A]`` action masks by agent name."""
+        return self.task.by_agent(self.task.action_mask())
+
+    def state(self) -> NDArray[np.float32]:
+        """``[B, state_dim]`` global state."""
+        return self.task.state().astype(np.float32, copy=False)
+
+    def individual_rewards(self) -> NDArray[np.float64]:
+        """``[B, n]`` per-agent shaping terms by agent name."""
+        return self.task.by_agent(self.task.individual_reward())
+
+    def context_phase(self, b: int) -> str | None:
+        """Name of the schedule phase in force in episode ``b``, if the task has phases."""
+        schedule = self.schedules[b]
+        if schedule is None:
+            return None
+        name = schedule[0]["name"]
+        for phase in schedule:
+            if self.steps[b] >= phase["start"]:
+                name = phase["name"]
+        return name
+
+    def entity_labels(self, b: int) -> list[str]:
+        """``labels[j]``: the index of the agent name that controls entity ``j``, for rendering."""
+        labels = [""] * self.n_agents
+        for i, j in enumerate(self.agent_to_entity[b]):
+            labels[j] = str(i)
+        return labels
+
+    def episode_info(self, b: int) -> dict[str, Any]:
+        """The ``episode`` statistics of episode ``b`` (meaningful once it is done)."""
+        stats = {"return": float(self.returns[b]), "length": int(self.steps[b])}
+        stats.update(self.task.episode_stats(b))
+        return stats

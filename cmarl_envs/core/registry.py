@@ -1,0 +1,79 @@
+"""Names and discovery: ``make``, ``list_envs``, and the Gymnasium ids.
+
+The table maps each snake_case task name to the module that holds it. Modules are
+imported on first use, so importing ``cmarl_envs`` never loads a family's simulator.
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import MappingProxyType, ModuleType
+from typing import Any
+
+import gymnasium
+from pettingzoo import ParallelEnv
+
+#: task name -> versioned module (``parallel_env``, ``env``, ``raw_env``, ``task_class``).
+TASKS: MappingProxyType[str, str] = MappingProxyType(
+    {
+        "balance": "cmarl_envs.physics.balance_v0",
+        "dispersion": "cmarl_envs.physics.dispersion_v0",
+        "passage": "cmarl_envs.physics.passage_v0",
+        "reverse_transport": "cmarl_envs.physics.reverse_transport_v0",
+        "wheel": "cmarl_envs.physics.wheel_v0",
+    }
+)
+
+NAMESPACE = "cmarl_envs"
+
+
+def list_envs() -> list[str]:
+    """Every task name that :func:`make` accepts."""
+    return list(TASKS)
+
+
+def task_module(name: str) -> ModuleType:
+    """The versioned module of task ``name``."""
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; available: {list_envs()}")
+    return importlib.import_module(TASKS[name])
+
+
+def make(name: str, **kwargs: Any) -> ParallelEnv:
+    """Build task ``name`` as a PettingZoo ParallelEnv; ``kwargs`` go to its constructor."""
+    return task_module(name).parallel_env(**kwargs)
+
+
+def gym_id(name: str, version: int = 0) -> str:
+    """The Gymnasium id of task ``name``, e.g. ``cmarl_envs/ReverseTransport-v0``."""
+    camel = "".join(part.capitalize() for part in name.split("_"))
+    return f"{NAMESPACE}/{camel}-v{version}"
+
+
+def make_joint(name: str, **kwargs: Any) -> gymnasium.Env:
+    """Gymnasium entry point: the joint-agent view of task ``name``."""
+    from cmarl_envs.wrappers.joint import JointAgentEnv
+
+    return JointAgentEnv(make(name, **kwargs))
+
+
+def make_vector(name: str, num_envs: int = 1, **kwargs: Any) -> gymnasium.vector.VectorEnv:
+    """Gymnasium vector entry point: ``num_envs`` episodes of task ``name`` in one process."""
+    from cmarl_envs.core.vector import BatchedJointVectorEnv
+
+    return BatchedJointVectorEnv(task_module(name).task_class, num_envs=num_envs, **kwargs)
+
+
+def register_gymnasium_ids() -> None:
+    """Register every task's joint view (and native vector env) with Gymnasium."""
+    for name in TASKS:
+        env_id = gym_id(name)
+        if env_id in gymnasium.registry:
+            continue
+        gymnasium.register(
+            id=env_id,
+            entry_point=make_joint,
+            vector_entry_point=make_vector,
+            kwargs={"name": name},
+            disable_env_checker=False,
+        )

@@ -1,0 +1,176 @@
+"""The joint-agent spaces, and a native Gymnasium vector env that steps B episodes at once.
+
+:class:`BatchedJointVectorEnv` runs one :class:`~cmarl_envs.core.task.BatchedTask` of
+B episodes in one process, with the same observations as B
+:class:`~cmarl_envs.wrappers.JointAgentEnv` views stepped by ``SyncVectorEnv`` and the same
+autoreset rule (``NEXT_STEP``): the step after an episode ends resets it and ignores its
+action. Registered as each batched task's ``vector_entry_point``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from cmarl_envs.core.engine import ContextualBatch
+from cmarl_envs.core.task import BatchedTask
+
+
+def joint_observation_space(n_agents: int, obs_dim: int, state_dim: int, n_actions: int | None) -> spaces.Dict:
+    """``Dict(obs=[n, obs_dim], state=[state_dim], action_mask=[n, A])`` of the joint view."""
+    parts: dict[str, spaces.Space] = {
+        "obs": spaces.Box(-np.inf, np.inf, shape=(n_agents, obs_dim), dtype=np.float32),
+        "state": spaces.Box(-np.inf, np.inf, shape=(state_dim,), dtype=np.float32),
+    }
+    if n_actions is not None:
+        parts["action_mask"] = spaces.Box(0, 1, shape=(n_agents, n_actions), dtype=np.int8)
+    return spaces.Dict(parts)
+
+
+def joint_action_space(n_agents: int, n_actions: int | None, continuous_shape: tuple[int, ...] | None) -> spaces.Space:
+    """``MultiDiscrete([A] * n)``, or ``Box(-1, 1, (n, d))`` for continuous actions."""
+    if continuous_shape is not None:
+        return spaces.Box(-1.0, 1.0, shape=(n_agents, *continuous_shape), dtype=np.float32)
+    return spaces.MultiDiscrete([n_actions] * n_agents)
+
+
+class BatchedJointVectorEnv(VectorEnv):
+    """B episodes of one task stepped as arrays, as a Gymnasium ``VectorEnv`` of joint views.
+
+    :param task_class: the batched task.
+    :param num_envs: B.
+    :param render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns B frames).
+    :param kwargs: the env arguments of :class:`~cmarl_envs.core.base.CMARLParallelEnv`
+        (contexts, permutation, ``max_cycles``) and the task's own.
+    """
+
+    metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"]}
+
+    def __init__(
+        self, task_class: type[BatchedTask], num_envs: int, render_mode: str | None = None, **kwargs: Any
+    ) -> None:
+        engine_keys = (
+            "context_distribution",
+            "contexts",
+            "context_selector",
+            "hide_context",
+            "obs_context_features",
+            "permute_agents",
+            "max_cycles",
+        )
+        engine_kwargs = {k: kwargs.pop(k) for k in engine_keys if k in kwargs}
+        kwargs.pop("action_mask_in_obs", None)  # the joint view always carries masks
+        task = task_class(num_envs=num_envs, **kwargs)
+        self.engine = ContextualBatch(task, **engine_kwargs)
+        self.task, self.num_envs, self.render_mode = task, num_envs, render_mode
+        n_actions = None if task.continuous_shape is not None else task.n_actions
+        self.single_observation_space = joint_observation_space(
+            task.n_agents, self.engine.obs_dim, task.state_dim, n_actions
+        )
+        self.single_action_space = joint_action_space(task.n_agents, task.n_actions, task.continuous_shape)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.metadata = {**self.metadata, "render_fps": task.render_fps, "name": task.name}
+        self._autoreset = np.zeros(num_envs, bool)
+        self._started = False
+
+    def reset(
+        self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+        """Reset every env (or those in ``options["reset_mask"]``); env ``i`` gets ``seed + i``."""
+        options = options or {}
+        mask = np.asarray(options.get("reset_mask", np.ones(self.num_envs, bool)), bool)
+        if mask.shape != (self.num_envs,):
+            raise ValueError(f"reset_mask has shape {mask.shape}, expected ({self.num_envs},)")
+        ids = np.flatnonzero(mask)
+        if isinstance(seed, int):
+            seeds: list[int | None] = [seed + i for i in range(self.num_envs)]
+        elif seed is None:
+            seeds = [None] * self.num_envs
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
+        pinned = options.get("context")
+        self.engine.reset(ids, seeds=[seeds[i] for i in ids], pinned=[pinned] * len(ids))
+        self._autoreset[ids] = False
+        self._started = True
+        return self._observation(), self._reset_info(ids)
+
+    def step(
+        self, actions: NDArray[Any]
+    ) -> tuple[dict[str, NDArray[Any]], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+        """Step every env; envs that ended at the previous step are reset instead."""
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        eng = self.engine
+        actions = np.asarray(actions)
+        if actions.shape[:1] != (self.num_envs,):
+            raise ValueError(f"actions have shape {actions.shape}, expected a leading batch of {self.num_envs}")
+        if self.task.continuous_shape is None and actions.dtype.kind in "ui":
+            actions = actions.astype(np.int64, copy=False)
+        if self._autoreset.any():
+            actions = actions.copy()
+            actions[self._autoreset] = 0  # ignored: these envs are reset below
+        eng.step(actions)
+        reward, terminated, truncated = eng.reward.copy(), eng.terminated.copy(), eng.truncated.copy()
+        info: dict[str, Any] = {"individual_reward": eng.individual_rewards()}
+        ended = np.flatnonzero(terminated | truncated)
+        if ended.size:
+            info["episode"] = self._stack([eng.episode_info(b) for b in ended], ended)
+            info["_episode"] = np.isin(np.arange(self.num_envs), ended)
+            info["context"] = self._objects([eng.contexts[b] for b in ended], ended)
+            info["_context"] = info["_episode"]
+        restart = np.flatnonzero(self._autoreset)
+        if restart.size:
+            eng.reset(restart)
+            reward[restart] = 0.0
+        info["context_id"] = np.array(eng.context_ids, dtype=object)
+        self._autoreset = terminated | truncated
+        return self._observation(), reward, terminated, truncated, info
+
+    def _observation(self) -> dict[str, NDArray[Any]]:
+        eng = self.engine
+        obs = {"obs": eng.observations(), "state": eng.state()}
+        if self.task.continuous_shape is None:
+            obs["action_mask"] = eng.action_masks()
+        return obs
+
+    def _reset_info(self, ids: NDArray[np.int64]) -> dict[str, Any]:
+        eng = self.engine
+        present = np.isin(np.arange(self.num_envs), ids)
+        return {
+            "context": self._objects([eng.contexts[b] for b in ids], ids),
+            "_context": present,
+            "context_id": np.array(eng.context_ids, dtype=object),
+        }
+
+    def _objects(self, values: list[Any], ids: NDArray[np.int64]) -> NDArray[Any]:
+        out = np.full(self.num_envs, None, dtype=object)
+        for b, v in zip(ids, values):
+            out[b] = v
+        return out
+
+    def _stack(self, stats: list[Mapping[str, Any]], ids: NDArray[np.int64]) -> dict[str, NDArray[Any]]:
+        out: dict[str, NDArray[Any]] = {}
+        for key in stats[0]:
+            col = np.zeros(self.num_envs, dtype=np.asarray(stats[0][key]).dtype)
+            col[ids] = [s[key] for s in stats]
+            out[key] = col
+        return out
+
+    def render(self) -> tuple[NDArray[np.uint8], ...] | None:
+        """One frame per env when ``render_mode="rgb_array"``."""
+        if self.render_mode is None:
+            return None
+        return tuple(self.task.render(b, self.engine.entity_labels(b)) for b in range(self.num_envs))
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Release the simulator."""
+        self.task.close()

@@ -1,0 +1,1 @@
+"""Physics family: five VMAS-style contextual tasks on the pymunk 2D physics engine."""

@@ -1,0 +1,209 @@
+"""B pymunk spaces stepped with VMAS's integration rule, read and written as arrays.
+
+VMAS (``vmas/simulator/core.py``) applies drag once per control step, at the first
+substep (``v <- v * (1 - drag)``), then integrates ``v <- v + F/m * sub_dt`` and
+``x <- x + v * sub_dt`` per substep, and clamps positions to the world's semidims.
+:class:`PhysicsBatch` does the same around pymunk: drag and forces are written with
+pymunk's batch API (one call per space, not per body), pymunk integrates and resolves
+contacts, and positions and velocities are read back in one call per space. Terminal
+speed under a constant force is therefore VMAS's ``(F/m) * dt / drag``.
+
+What differs: pymunk resolves contacts with rigid impulses where VMAS uses soft springs
+(``collision_force * softplus(penetration)``), so bodies overlap at most by
+``collision_slop`` instead of a force-dependent few millimetres.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pymunk
+import pymunk.batch as pb
+from numpy.typing import NDArray
+
+#: VMAS's defaults (``vmas/simulator/utils.py``, ``World.__init__``).
+DT = 0.1  # seconds per control step
+DRAG = 0.25  # fraction of velocity lost per control step
+LINE_MIN_DIST = 4 / 600  # thickness VMAS gives lines and box edges
+COLLISION_SLOP = 1e-3  # allowed overlap (pymunk's default 0.1 suits pixel worlds)
+
+_STATE = pb.BodyFields.ANGLE | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
+_VEL = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
+_FORCE = pb.BodyFields.FORCE | pb.BodyFields.TORQUE
+_POS = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
+
+Builder = Callable[[pymunk.Space], list[pymunk.Body]]
+
+
+class PhysicsBatch:
+    """B structurally identical pymunk spaces with their dynamic bodies as arrays.
+
+    :param num_envs: B.
+    :param build: adds one world to a space and returns its dynamic bodies in a fixed
+        order; static geometry goes on ``space.static_body``.
+    :param dt: control period in seconds.
+    :param substeps: pymunk steps per control step.
+    :param gravity: world gravity, applied to every dynamic body as in VMAS.
+    :param x_semidim: positions are clamped to ``[-x_semidim, x_semidim]`` (``None``: unbounded).
+    :param y_semidim: the same along y.
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        build: Builder,
+        *,
+        dt: float = DT,
+        substeps: int = 1,
+        gravity: tuple[float, float] = (0.0, 0.0),
+        x_semidim: float | None = None,
+        y_semidim: float | None = None,
+    ) -> None:
+        self.num_envs, self.dt, self.substeps = num_envs, dt, substeps
+        self.spaces: list[pymunk.Space] = []
+        self.bodies: list[list[pymunk.Body]] = []
+        for _ in range(num_envs):
+            space = pymunk.Space()
+            space.gravity = gravity
+            space.collision_slop = COLLISION_SLOP
+            bodies = build(space)
+            self.spaces.append(space)
+            self.bodies.append(bodies)
+        K = len(self.bodies[0])
+        self.n_bodies = K
+        # pymunk's batch API walks every body of a space, the static body included (last),
+        # so the buffers hold one record per body and the dynamic ones must come first.
+        records = pb.Buffer()
+        pb.get_space_bodies(self.spaces[0], pb.BodyFields.BODY_ID | _POS, records)
+        ids = np.frombuffer(records.int_buf(), dtype=np.int64)
+        if list(ids[:K]) != [body.id for body in self.bodies[0]]:
+            raise RuntimeError("build() must add its returned dynamic bodies first, in order")
+        R = self.n_records = len(ids)
+        static_pose = np.frombuffer(records.float_buf(), dtype=np.float64).reshape(R, 3)
+        self.pos = np.zeros((num_envs, K, 2))
+        self.vel = np.zeros((num_envs, K, 2))
+        self.angle = np.zeros((num_envs, K))
+        self.angvel = np.zeros((num_envs, K))
+        #: force ``[B, K, 2]`` and torque ``[B, K]`` held over the next control step.
+        self.force = np.zeros((num_envs, K, 2))
+        self.torque = np.zeros((num_envs, K))
+        #: per-body drag ``[B, K]``, VMAS's 0.25 unless a context changes it.
+        self.drag = np.full((num_envs, K), DRAG)
+        low = np.array([-np.inf if x_semidim is None else -x_semidim, -np.inf if y_semidim is None else -y_semidim])
+        self._low, self._high = low, -low
+        self._clamped = x_semidim is not None or y_semidim is not None
+        self._vel_buf = np.zeros((num_envs, R, 3))
+        self._force_buf = np.zeros((num_envs, R, 3))
+        self._pos_buf = np.tile(static_pose, (num_envs, 1, 1))
+        self._set_vel = [_bound(self._vel_buf[b]) for b in range(num_envs)]
+        self._set_force = [_bound(self._force_buf[b]) for b in range(num_envs)]
+        self._set_pos = [_bound(self._pos_buf[b]) for b in range(num_envs)]
+        self._get = pb.Buffer()
+
+    # ------------------------------------------------------------------ reset
+    def place(self, b: int, k: int, position: tuple[float, float], angle: float = 0.0) -> None:
+        """Put body ``k`` of env ``b`` at rest at ``position`` and ``angle``."""
+        body = self.bodies[b][k]
+        body.position = (float(position[0]), float(position[1]))
+        body.angle = float(angle)
+        body.velocity = (0.0, 0.0)
+        body.angular_velocity = 0.0
+        body.force = (0.0, 0.0)
+        body.torque = 0.0
+        self.spaces[b].reindex_shapes_for_body(body)
+
+    def sync(self, env_ids: NDArray[np.int64] | list[int]) -> None:
+        """Refresh the arrays of ``env_ids`` from pymunk after a reset."""
+        for b in env_ids:
+            self._read(int(b))
+        self.force[env_ids] = 0.0
+        self.torque[env_ids] = 0.0
+
+    # ------------------------------------------------------------------- step
+    def step(self) -> None:
+        """One control step of every env: drag, then ``substeps`` pymunk steps under the held forces."""
+        keep = 1.0 - self.drag
+        K = self.n_bodies
+        self._vel_buf[:, :K, :2] = self.vel * keep[..., None]
+        self._vel_buf[:, :K, 2] = self.angvel * keep
+        self._force_buf[:, :K, :2] = self.force
+        self._force_buf[:, :K, 2] = self.torque
+        sub_dt = self.dt / self.substeps
+        for b, space in enumerate(self.spaces):
+            pb.set_space_bodies(space, _VEL, self._set_vel[b])
+            for _ in range(self.substeps):
+                pb.set_space_bodies(space, _FORCE, self._set_force[b])  # pymunk zeroes forces each step
+                space.step(sub_dt)
+            self._read(b)
+        if self._clamped:
+            self._clamp()
+
+    def _read(self, b: int) -> None:
+        buf = self._get
+        buf.clear()
+        pb.get_space_bodies(self.spaces[b], _STATE, buf)
+        rec = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self.n_records, 6)[: self.n_bodies]
+        self.angle[b] = rec[:, 0]
+        self.pos[b] = rec[:, 1:3]
+        self.vel[b] = rec[:, 3:5]
+        self.angvel[b] = rec[:, 5]
+
+    def _clamp(self) -> None:
+        clipped = np.clip(self.pos, self._low, self._high)
+        out = np.flatnonzero((clipped != self.pos).any(axis=(1, 2)))
+        if out.size == 0:
+            return
+        self.pos[out] = clipped[out]
+        K = self.n_bodies
+        self._pos_buf[out, :K, 0] = self.angle[out]
+        self._pos_buf[out, :K, 1:] = clipped[out]
+        for b in out:
+            pb.set_space_bodies(self.spaces[b], _POS, self._set_pos[b])
+            for body in self.bodies[b]:
+                self.spaces[b].reindex_shapes_for_body(body)
+
+
+def _bound(arr: NDArray[np.float64]) -> pb.Buffer:
+    buf = pb.Buffer()
+    buf.set_float_buf(arr.reshape(-1))
+    return buf
+
+
+def circle(
+    space: pymunk.Space, mass: float, radius: float, *, collide: bool = True, rotatable: bool = False
+) -> pymunk.Body:
+    """A dynamic disc (VMAS ``Sphere``); non-rotatable bodies get infinite moment."""
+    moment = pymunk.moment_for_circle(mass, 0, radius) if rotatable else float("inf")
+    body = pymunk.Body(mass, moment)
+    space.add(body)
+    if collide:
+        shape = pymunk.Circle(body, radius)
+        shape.friction = shape.elasticity = 0.0
+        space.add(shape)
+    return body
+
+
+def segment_shape(
+    body: pymunk.Body, a: tuple[float, float], b: tuple[float, float], radius: float = LINE_MIN_DIST
+) -> pymunk.Segment:
+    """A frictionless segment of VMAS's line thickness on ``body``."""
+    shape = pymunk.Segment(body, a, b, radius)
+    shape.friction = shape.elasticity = 0.0
+    return shape
+
+
+def box_shape(body: pymunk.Body, center: tuple[float, float], size: tuple[float, float]) -> pymunk.Poly:
+    """A frictionless solid box of ``size = (length_x, width_y)`` centred at ``center`` on ``body``."""
+    hx, hy = size[0] / 2, size[1] / 2
+    cx, cy = center
+    shape = pymunk.Poly(body, [(cx - hx, cy - hy), (cx + hx, cy - hy), (cx + hx, cy + hy), (cx - hx, cy + hy)])
+    shape.friction = shape.elasticity = 0.0
+    return shape
+
+
+def set_mass(body: pymunk.Body, mass: float, moment: float | None = None) -> None:
+    """Change a body's mass (and moment) between episodes."""
+    body.mass = float(mass)
+    if moment is not None:
+        body.moment = float(moment)

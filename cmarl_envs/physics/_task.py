@@ -1,0 +1,70 @@
+"""What the five physics tasks share: action decoding and the world's arrays.
+
+Discrete actions follow VMAS: ``Discrete(9)`` (VMAS >= 1.3.4) decodes ``a`` as
+``(a // 3, a % 3)`` per axis with ``0 -> 0, 1 -> -u, 2 -> +u``, so 0 is "stay" and the
+other eight are the axis and diagonal directions; ``Discrete(5)`` (VMAS <= 1.3.3, MPE) is
+stay, -x, +x, -y, +y. Continuous actions are ``Box(-1, 1, (2,))``. Either way the force
+is the unit action times the task's force multiplier (VMAS's ``u_range * u_multiplier``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cmarl_envs.core.context import ContextFeature
+from cmarl_envs.core.task import BatchedTask
+
+_DISCRETE_9 = np.array([[x, y] for x in (0.0, -1.0, 1.0) for y in (0.0, -1.0, 1.0)])
+_DISCRETE_5 = np.array([[0.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+ACTION_TABLES = {9: _DISCRETE_9, 5: _DISCRETE_5}
+
+
+class PhysicsTask(BatchedTask):
+    """A physics task: agents are the first ``n_agents`` bodies, driven by forces.
+
+    :param num_envs: B.
+    :param continuous_actions: ``Box(-1, 1, (2,))`` actions instead of discrete ones.
+    :param n_discrete_actions: 9 (VMAS's default) or 5.
+    """
+
+    #: VMAS's ``u_range * u_multiplier``: the largest force per axis, in newtons.
+    force_multiplier: float = 1.0
+
+    def __init__(self, num_envs: int, continuous_actions: bool = False, n_discrete_actions: int = 9) -> None:
+        super().__init__(num_envs)
+        if n_discrete_actions not in ACTION_TABLES:
+            raise ValueError(f"n_discrete_actions={n_discrete_actions}: expected 9 (VMAS) or 5 (MPE-style)")
+        self.continuous_actions = bool(continuous_actions)
+        self.continuous_shape = (2,) if continuous_actions else None
+        self.n_actions = n_discrete_actions
+        self._table = ACTION_TABLES[n_discrete_actions]
+        #: per-agent force scale ``[B, n]`` (a context feature in some tasks).
+        self.force_scale = np.ones((num_envs, self.n_agents))
+
+    def agent_forces(self, actions: NDArray[np.generic]) -> NDArray[np.float64]:
+        """``[B, n, 2]`` forces for entity-order actions."""
+        unit = actions.astype(np.float64) if self.continuous_actions else self._table[actions]
+        return unit * (self.force_multiplier * self.force_scale)[..., None]
+
+
+def force_scale_feature(n_agents: int) -> ContextFeature:
+    """Per-agent actuator strength: each agent's force is multiplied by its entry."""
+    return ContextFeature(
+        "agent_force_scale",
+        1.0,
+        0.4,
+        1.6,
+        (0.7, 1.3),
+        unit="x",
+        description="per-agent multiplier on the agent's force",
+        size=n_agents,
+        per_agent=True,
+    )
+
+
+def drag_feature() -> ContextFeature:
+    """Fraction of every body's velocity lost per step (VMAS's world drag, 0.25)."""
+    return ContextFeature(
+        "drag", 0.25, 0.1, 0.4, (0.2, 0.3), unit="1/step", description="velocity lost per step by every body"
+    )
