@@ -61,15 +61,14 @@ class PhysicsBatch:
         y_semidim: float | None = None,
     ) -> None:
         self.num_envs, self.dt, self.substeps = num_envs, dt, substeps
+        self._build, self._gravity = build, gravity
         self.spaces: list[pymunk.Space] = []
         self.bodies: list[list[pymunk.Body]] = []
         for _ in range(num_envs):
-            space = pymunk.Space()
-            space.gravity = gravity
-            space.collision_slop = COLLISION_SLOP
-            bodies = build(space)
+            space, bodies = self._new_space()
             self.spaces.append(space)
             self.bodies.append(bodies)
+        self._fresh = np.zeros(num_envs, bool)
         K = len(self.bodies[0])
         self.n_bodies = K
         # pymunk's batch API walks every body of a space, the static body included (last),
@@ -101,7 +100,24 @@ class PhysicsBatch:
         self._set_pos = [_bound(self._pos_buf[b]) for b in range(num_envs)]
         self._get = pb.Buffer()
 
+    def _new_space(self) -> tuple[pymunk.Space, list[pymunk.Body]]:
+        space = pymunk.Space()
+        space.gravity = self._gravity
+        space.collision_slop = COLLISION_SLOP
+        return space, self._build(space)
+
     # ------------------------------------------------------------------ reset
+    def reset_env(self, b: int) -> list[pymunk.Body]:
+        """Give env ``b`` a new space and return its bodies; call first in a task's reset.
+
+        pymunk warm-starts contacts and joints from impulses cached in the space, so a
+        reused space would carry the last episode into the next one: a fresh space makes
+        an episode a pure function of its context.
+        """
+        self.spaces[b], self.bodies[b] = self._new_space()
+        self._fresh[b] = True
+        return self.bodies[b]
+
     def place(self, b: int, k: int, position: tuple[float, float], angle: float = 0.0) -> None:
         """Put body ``k`` of env ``b`` at rest at ``position`` and ``angle``."""
         body = self.bodies[b][k]
@@ -111,11 +127,13 @@ class PhysicsBatch:
         body.angular_velocity = 0.0
         body.force = (0.0, 0.0)
         body.torque = 0.0
-        self.spaces[b].reindex_shapes_for_body(body)
 
     def sync(self, env_ids: NDArray[np.int64] | list[int]) -> None:
         """Refresh the arrays of ``env_ids`` from pymunk after a reset."""
         for b in env_ids:
+            if not self._fresh[b]:
+                raise RuntimeError(f"env {b} was reset without PhysicsBatch.reset_env({b}) first")
+            self._fresh[b] = False
             self._read(int(b))
         self.force[env_ids] = 0.0
         self.torque[env_ids] = 0.0
@@ -158,10 +176,8 @@ class PhysicsBatch:
         K = self.n_bodies
         self._pos_buf[out, :K, 0] = self.angle[out]
         self._pos_buf[out, :K, 1:] = clipped[out]
-        for b in out:
+        for b in out:  # dynamic shapes are re-indexed by pymunk at the next step
             pb.set_space_bodies(self.spaces[b], _POS, self._set_pos[b])
-            for body in self.bodies[b]:
-                self.spaces[b].reindex_shapes_for_body(body)
 
 
 def _bound(arr: NDArray[np.float64]) -> pb.Buffer:

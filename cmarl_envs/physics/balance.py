@@ -144,7 +144,7 @@ class BalanceTask(PhysicsTask):
         n, w = self.n_agents, self.world
         for b, ctx in zip(env_ids, contexts):
             L = ctx["line_length"]
-            bodies = w.bodies[b]
+            bodies = w.reset_env(b)
             bodies[self.PKG].mass = ctx["package_mass"]
             line = bodies[self.LINE]
             line.moment = LINE_MASS * L**2 / 12

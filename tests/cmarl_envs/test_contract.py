@@ -1,0 +1,133 @@
+"""The environment contract of DESIGN.md, checked on every task that imports."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium
+import numpy as np
+import pytest
+from conftest import TASK_NAMES
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
+
+import cmarl_envs
+from cmarl_envs.core.registry import gym_id, task_module
+from cmarl_envs.core.vector import BatchedJointVectorEnv
+
+MODES = {
+    "discrete": {},
+    "masked_obs": {"action_mask_in_obs": True},
+    "continuous": {"continuous_actions": True},
+}
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_pettingzoo_parallel_api(name, mode):
+    parallel_api_test(cmarl_envs.make(name, max_cycles=60, **MODES[mode]), num_cycles=150)
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_pettingzoo_seed(name):
+    parallel_seed_test(lambda: cmarl_envs.make(name, max_cycles=60), num_cycles=150)
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_aec_conversion(name):
+    api_test(task_module(name).env(max_cycles=30), num_cycles=60)
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_gymnasium_check_env_on_joint_view(name, continuous):
+    env = gymnasium.make(gym_id(name), continuous_actions=continuous, max_cycles=30)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert "context" in info and "context_id" in info
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_infos_spaces_rewards_and_endings(name):
+    env = cmarl_envs.make(name, max_cycles=25)
+    obs, infos = env.reset(seed=3)
+    space = env.observation_space(env.possible_agents[0])
+    assert all(env.observation_space(a) is space for a in env.possible_agents)
+    assert all(env.action_space(a) is env.action_space(a) for a in env.possible_agents)
+    rng = np.random.default_rng(0)
+    for t in range(env.max_cycles):
+        for a in env.possible_agents:
+            mask = infos[a]["action_mask"]
+            assert mask.dtype == np.int8 and mask.shape == (env.n_actions,)
+            assert obs[a].dtype == np.float32 and space.contains(obs[a])
+            assert infos[a]["context_id"] == env.context_id
+        assert env.state_space.contains(env.state())
+        obs, rew, term, trunc, infos = env.step({a: int(rng.integers(env.n_actions)) for a in env.agents})
+        assert len(set(rew.values())) == 1, "the team reward is the same for every agent"
+        if any(term.values()) or any(trunc.values()):
+            break
+    assert not env.agents
+    assert all(term.values()) or all(trunc.values())
+    assert not (any(term.values()) and any(trunc.values())), "a termination is never also a truncation"
+    if all(trunc.values()):
+        assert env.num_steps == env.max_cycles
+    episode = infos[env.possible_agents[0]]["episode"]
+    assert episode["length"] == env.num_steps
+    assert episode["return"] == pytest.approx(env.metrics()["return"])
+    json.dumps(env.context)
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_full_episode_is_a_function_of_seed_and_actions(name):
+    actions = np.random.default_rng(1).integers(0, 5, size=(40, 16))
+
+    def run():
+        env = cmarl_envs.make(name, max_cycles=40)
+        obs, _ = env.reset(seed=11)
+        trace = [np.stack(list(obs.values()))]
+        for a in actions:
+            if not env.agents:
+                break
+            obs, rew, *_ = env.step({n: int(a[i]) for i, n in enumerate(env.agents)})
+            trace.append(np.stack(list(obs.values())))
+        return np.stack(trace), env.context
+
+    (o1, c1), (o2, c2) = run(), run()
+    np.testing.assert_array_equal(o1, o2)
+    assert c1 == c2
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_rgb_array_frame(name):
+    env = cmarl_envs.make(name, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 0, "the frame shows something"
+    assert cmarl_envs.make(name).render() is None
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_native_vector_env_matches_single_envs(name):
+    B, steps, seed = 3, 12, 5
+    vec = gymnasium.make_vec(gym_id(name), num_envs=B, max_cycles=5)
+    assert isinstance(vec, BatchedJointVectorEnv)
+    singles = [gymnasium.make(gym_id(name), max_cycles=5) for _ in range(B)]
+    vobs, _ = vec.reset(seed=seed)
+    sobs = [e.reset(seed=seed + i)[0] for i, e in enumerate(singles)]
+    actions = np.random.default_rng(0).integers(0, vec.single_action_space.nvec[0], size=(steps, *vec.action_space.shape))
+    done = np.zeros(B, bool)
+    for a in actions:
+        for i, e in enumerate(singles):
+            for key in ("obs", "state", "action_mask"):
+                np.testing.assert_array_equal(vobs[key][i], sobs[i][key])
+        vobs, vrew, vterm, vtrunc, _ = vec.step(a)
+        for i, e in enumerate(singles):
+            if done[i]:  # NEXT_STEP autoreset: the step after an end resets
+                sobs[i], _ = e.reset()
+                assert vrew[i] == 0.0
+                continue
+            sobs[i], r, te, tr, _ = e.step(a[i])
+            assert vrew[i] == pytest.approx(r) and vterm[i] == te and vtrunc[i] == tr
+        done = vterm | vtrunc
