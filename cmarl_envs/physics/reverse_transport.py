@@ -189,11 +189,15 @@ class ReverseTransportTask(PhysicsTask):
 
     def observations(self) -> NDArray[np.float32]:
         w, n = self.world, self.n_agents
-        pos, vel = w.pos[:, :n], w.vel[:, :n]  # [B, n, 2]
+        pos = w.pos[:, :n]  # [B, n, 2]
         pkg = w.pos[:, self.PKG][:, None]  # [B, 1, 2]
-        shared = np.concatenate([w.vel[:, self.PKG], w.pos[:, self.PKG] - self.goal], axis=1)  # [B, 4]
-        shared = np.broadcast_to(shared[:, None], (self.num_envs, n, 4))
-        return np.concatenate([pos, vel, shared[..., :2], pkg - pos, shared[..., 2:]], axis=2).astype(np.float32)
+        obs = np.empty((self.num_envs, n, 10), np.float32)
+        obs[..., 0:2] = pos
+        obs[..., 2:4] = w.vel[:, :n]
+        obs[..., 4:6] = w.vel[:, self.PKG][:, None]
+        obs[..., 6:8] = pkg - pos
+        obs[..., 8:10] = pkg - self.goal[:, None]
+        return obs
 
     def team_reward(self) -> NDArray[np.float64]:
         return self._reward

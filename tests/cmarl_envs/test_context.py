@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import PHYSICS_TASKS, TASK_NAMES, rollout
+from envtools import PHYSICS_TASKS, TASK_NAMES, rollout
 
 import cmarl_envs
 from cmarl_envs.core.context import ContextFeature, ContextSampler
@@ -197,3 +197,16 @@ def test_feature_declaration_is_checked():
     assert vals == {0, 1, 8, 9}
     with pytest.raises(ValueError, match="integers"):
         f.validate(2.5)
+
+
+def test_in_episode_schedule_switches_the_phase():
+    from stub_task import MaskedLineEnv
+
+    env = MaskedLineEnv()
+    _, infos = env.reset(seed=0, options={"context": {"switch": 3}})
+    assert env.context["schedule"] == [{"name": "morning", "start": 0}, {"name": "evening", "start": 3}]
+    phases = [infos["agent_0"]["context_phase"]]
+    for _ in range(5):
+        _, _, _, _, infos = env.step({a: 0 for a in env.agents})
+        phases.append(infos["agent_0"]["context_phase"])
+    assert phases == ["morning"] * 3 + ["evening"] * 3

@@ -7,7 +7,7 @@ import json
 import gymnasium
 import numpy as np
 import pytest
-from conftest import TASK_NAMES
+from envtools import TASK_NAMES
 from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
@@ -56,7 +56,7 @@ def test_infos_spaces_rewards_and_endings(name):
     assert all(env.observation_space(a) is space for a in env.possible_agents)
     assert all(env.action_space(a) is env.action_space(a) for a in env.possible_agents)
     rng = np.random.default_rng(0)
-    for t in range(env.max_cycles):
+    for _ in range(env.max_cycles):
         for a in env.possible_agents:
             mask = infos[a]["action_mask"]
             assert mask.dtype == np.int8 and mask.shape == (env.n_actions,)
@@ -116,10 +116,12 @@ def test_native_vector_env_matches_single_envs(name):
     singles = [gymnasium.make(gym_id(name), max_cycles=5) for _ in range(B)]
     vobs, _ = vec.reset(seed=seed)
     sobs = [e.reset(seed=seed + i)[0] for i, e in enumerate(singles)]
-    actions = np.random.default_rng(0).integers(0, vec.single_action_space.nvec[0], size=(steps, *vec.action_space.shape))
+    actions = np.random.default_rng(0).integers(
+        0, vec.single_action_space.nvec[0], size=(steps, *vec.action_space.shape)
+    )
     done = np.zeros(B, bool)
     for a in actions:
-        for i, e in enumerate(singles):
+        for i in range(B):
             for key in ("obs", "state", "action_mask"):
                 np.testing.assert_array_equal(vobs[key][i], sobs[i][key])
         vobs, vrew, vterm, vtrunc, _ = vec.step(a)

@@ -9,7 +9,7 @@ import sys
 
 import gymnasium
 import pytest
-from conftest import TASK_NAMES
+from envtools import TASK_NAMES
 
 import cmarl_envs
 from cmarl_envs.core.registry import TASKS, gym_id, task_module

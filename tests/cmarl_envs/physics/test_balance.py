@@ -13,8 +13,14 @@ RIGHT, UP, STAY = 6, 2, 0
 
 def _pinned(**overrides):
     ctx = {
-        "package_mass": 5.0, "line_length": 0.8, "goal_x": 0.0, "goal_y": 0.5, "line_x": 0.0,
-        "package_offset": 0.0, "drag": 0.25, "agent_force_scale": [1.0] * 4,
+        "package_mass": 5.0,
+        "line_length": 0.8,
+        "goal_x": 0.0,
+        "goal_y": 0.5,
+        "line_x": 0.0,
+        "package_offset": 0.0,
+        "drag": 0.25,
+        "agent_force_scale": [1.0] * 4,
     }
     ctx.update(overrides)
     return ctx
@@ -24,14 +30,13 @@ def test_line_and_package_fall_when_nobody_holds_them():
     env = cmarl_envs.make("balance", permute_agents=False)
     env.reset(seed=0, options={"context": _pinned(package_offset=0.8)})
     # The agents drive right, out from under the line: nobody supports it any more.
-    for t in range(100):
+    for _ in range(100):
         _, rew, term, trunc, infos = env.step({a: RIGHT for a in env.agents})
         if term["agent_0"]:
             break
     assert term["agent_0"] and not trunc["agent_0"]
     assert infos["agent_0"]["episode"]["fell"] and not infos["agent_0"]["episode"]["success"]
     assert rew["agent_0"] < FALL_REWARD + 1.0  # the fall penalty dominates the last step
-    assert t < 99
 
 
 def test_agents_that_stay_put_keep_the_package_up():

@@ -1,0 +1,33 @@
+# The commands a newcomer types. Each builds the virtual environment on first use.
+#   make demo   roll out every physics task, print returns, write GIFs to outputs/
+#   make test   lint and run the test suite
+VENV ?= .venv
+PYTHON ?= python3
+# CI pins the CPU build that lies on its machine; elsewhere pip picks your usual torch.
+TORCH_SPEC ?= torch>=2.2
+EXTRAS ?= dev,bench
+PY := $(VENV)/bin/python
+
+.PHONY: demo test lint bench clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet "$(TORCH_SPEC)"
+	$(PY) -m pip install --quiet -e ".[$(EXTRAS)]"
+	touch $@
+
+demo: $(VENV)/.installed
+	$(PY) examples/render_gif.py --all
+
+lint: $(VENV)/.installed
+	$(VENV)/bin/ruff check .
+
+test: lint
+	$(PY) -m pytest -q
+
+bench: $(VENV)/.installed
+	$(PY) benchmarks/physics_throughput.py
+
+clean:
+	rm -rf $(VENV) outputs .pytest_cache .ruff_cache
