@@ -1,16 +1,23 @@
 """B pymunk spaces stepped with VMAS's integration rule, read and written as arrays.
 
 VMAS (``vmas/simulator/core.py``) applies drag once per control step, at the first
-substep (``v <- v * (1 - drag)``), then integrates ``v <- v + F/m * sub_dt`` and
-``x <- x + v * sub_dt`` per substep, and clamps positions to the world's semidims.
-:class:`PhysicsBatch` does the same around pymunk: drag and forces are written with
-pymunk's batch API (one call per space, not per body), pymunk integrates and resolves
-contacts, and positions and velocities are read back in one call per space. Terminal
-speed under a constant force is therefore VMAS's ``(F/m) * dt / drag``.
+substep (``v <- v * (1 - drag)``), then integrates ``v <- v + (F/m + g) * sub_dt`` and
+then ``x <- x + v * sub_dt`` per substep (semi-implicit Euler), and clamps positions to
+the world's semidims.
+
+pymunk's own step integrates positions *before* velocities (``x += v dt`` with the
+previous velocity, then ``v += F/m dt``), which would lag VMAS by one step of
+acceleration. :class:`PhysicsBatch` therefore does the velocity update itself: per
+substep it writes ``v + (F/m + g) sub_dt`` (after drag at the first) with pymunk's batch
+API (one call per space, not per body), then lets pymunk move the bodies and resolve
+contacts with no force or gravity of its own, and reads the state back in one call per
+space. Without contacts this is VMAS's integration exactly; terminal speed under a
+constant force is VMAS's ``(F/m) * dt / drag``.
 
 What differs: pymunk resolves contacts with rigid impulses where VMAS uses soft springs
 (``collision_force * softplus(penetration)``), so bodies overlap at most by
-``collision_slop`` instead of a force-dependent few millimetres.
+``collision_slop`` instead of a force-dependent few millimetres, and a contact changes a
+body's velocity at the end of a substep rather than through the substep's force.
 """
 
 from __future__ import annotations
@@ -30,7 +37,6 @@ COLLISION_SLOP = 1e-3  # allowed overlap (pymunk's default 0.1 suits pixel world
 
 _STATE = pb.BodyFields.ANGLE | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
 _VEL = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
-_FORCE = pb.BodyFields.FORCE | pb.BodyFields.TORQUE
 _POS = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
 
 Builder = Callable[[pymunk.Space], list[pymunk.Body]]
@@ -61,7 +67,7 @@ class PhysicsBatch:
         y_semidim: float | None = None,
     ) -> None:
         self.num_envs, self.dt, self.substeps = num_envs, dt, substeps
-        self._build, self._gravity = build, gravity
+        self._build = build
         self.spaces: list[pymunk.Space] = []
         self.bodies: list[list[pymunk.Body]] = []
         for _ in range(num_envs):
@@ -93,16 +99,17 @@ class PhysicsBatch:
         self._low, self._high = low, -low
         self._clamped = x_semidim is not None or y_semidim is not None
         self._vel_buf = np.zeros((num_envs, R, 3))
-        self._force_buf = np.zeros((num_envs, R, 3))
+        self._gravity_vec = np.asarray(gravity, dtype=np.float64)
+        #: inverse masses and moments ``[B, K]``, read from the bodies at each reset.
+        self.inv_mass = np.zeros((num_envs, K))
+        self.inv_moment = np.zeros((num_envs, K))
         self._pos_buf = np.tile(static_pose, (num_envs, 1, 1))
         self._set_vel = [_bound(self._vel_buf[b]) for b in range(num_envs)]
-        self._set_force = [_bound(self._force_buf[b]) for b in range(num_envs)]
         self._set_pos = [_bound(self._pos_buf[b]) for b in range(num_envs)]
         self._get = pb.Buffer()
 
     def _new_space(self) -> tuple[pymunk.Space, list[pymunk.Body]]:
-        space = pymunk.Space()
-        space.gravity = self._gravity
+        space = pymunk.Space()  # no pymunk gravity: PhysicsBatch.step applies it, as VMAS does
         space.collision_slop = COLLISION_SLOP
         return space, self._build(space)
 
@@ -135,27 +142,40 @@ class PhysicsBatch:
                 raise RuntimeError(f"env {b} was reset without PhysicsBatch.reset_env({b}) first")
             self._fresh[b] = False
             self._read(int(b))
+            bodies = self.bodies[b]
+            self.inv_mass[b] = [1.0 / body.mass for body in bodies]
+            self.inv_moment[b] = [0.0 if body.moment == float("inf") else 1.0 / body.moment for body in bodies]
         self.force[env_ids] = 0.0
         self.torque[env_ids] = 0.0
 
     # ------------------------------------------------------------------- step
     def step(self) -> None:
-        """One control step of every env: drag, then ``substeps`` pymunk steps under the held forces."""
-        keep = 1.0 - self.drag
-        K = self.n_bodies
-        self._vel_buf[:, :K, :2] = self.vel * keep[..., None]
-        self._vel_buf[:, :K, 2] = self.angvel * keep
-        self._force_buf[:, :K, :2] = self.force
-        self._force_buf[:, :K, 2] = self.torque
+        """One control step of every env: drag, then ``substeps`` substeps under the held forces."""
         sub_dt = self.dt / self.substeps
+        K, vel = self.n_bodies, self._vel_buf
+        dv = (self.force * self.inv_mass[..., None] + self._gravity_vec) * sub_dt  # [B, K, 2]
+        dw = self.torque * self.inv_moment * sub_dt  # [B, K]
+        keep = 1.0 - self.drag
+        vel[:, :K, :2] = self.vel * keep[..., None] + dv
+        vel[:, :K, 2] = self.angvel * keep + dw
         for b, space in enumerate(self.spaces):
-            pb.set_space_bodies(space, _VEL, self._set_vel[b])
-            for _ in range(self.substeps):
-                pb.set_space_bodies(space, _FORCE, self._set_force[b])  # pymunk zeroes forces each step
+            for s in range(self.substeps):
+                if s > 0:  # the contacts of the last substep changed the velocities
+                    self._read_velocity(b)
+                    vel[b, :K, :2] += dv[b]
+                    vel[b, :K, 2] += dw[b]
+                pb.set_space_bodies(space, _VEL, self._set_vel[b])
                 space.step(sub_dt)
             self._read(b)
         if self._clamped:
             self._clamp()
+
+    def _read_velocity(self, b: int) -> None:
+        buf = self._get
+        buf.clear()
+        pb.get_space_bodies(self.spaces[b], _VEL, buf)
+        rec = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self.n_records, 3)
+        self._vel_buf[b, : self.n_bodies] = rec[: self.n_bodies]
 
     def _read(self, b: int) -> None:
         buf = self._get

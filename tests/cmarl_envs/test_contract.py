@@ -28,9 +28,10 @@ def test_pettingzoo_parallel_api(name, mode):
     parallel_api_test(cmarl_envs.make(name, max_cycles=60, **MODES[mode]), num_cycles=150)
 
 
+@pytest.mark.parametrize("continuous", [False, True])
 @pytest.mark.parametrize("name", TASK_NAMES)
-def test_pettingzoo_seed(name):
-    parallel_seed_test(lambda: cmarl_envs.make(name, max_cycles=60), num_cycles=150)
+def test_pettingzoo_seed(name, continuous):
+    parallel_seed_test(lambda: cmarl_envs.make(name, max_cycles=60, continuous_actions=continuous), num_cycles=150)
 
 
 @pytest.mark.parametrize("name", TASK_NAMES)
