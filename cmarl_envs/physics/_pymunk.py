@@ -34,6 +34,10 @@ DT = 0.1  # seconds per control step
 DRAG = 0.25  # fraction of velocity lost per control step
 LINE_MIN_DIST = 4 / 600  # thickness VMAS gives lines and box edges
 COLLISION_SLOP = 1e-3  # allowed overlap (pymunk's default 0.1 suits pixel worlds)
+# Fraction of an overlap left after one second: 0 corrects it within the step. Bodies move
+# by their pushed velocity before contacts are solved, and pymunk's default (0.9^60) lets
+# a steady 0.7 N push sink 1.6 cm into a wall; with 0 it is about VMAS's spring overlap.
+COLLISION_BIAS = 0.0
 
 _STATE = pb.BodyFields.ANGLE | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
 _VEL = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
@@ -111,7 +115,13 @@ class PhysicsBatch:
     def _new_space(self) -> tuple[pymunk.Space, list[pymunk.Body]]:
         space = pymunk.Space()  # no pymunk gravity: PhysicsBatch.step applies it, as VMAS does
         space.collision_slop = COLLISION_SLOP
+        space.collision_bias = COLLISION_BIAS
         return space, self._build(space)
+
+    def _records(self, space: pymunk.Space) -> int:
+        buf = pb.Buffer()
+        pb.get_space_bodies(space, pb.BodyFields.ANGLE, buf)
+        return len(np.frombuffer(buf.float_buf(), dtype=np.float64))
 
     # ------------------------------------------------------------------ reset
     def reset_env(self, b: int) -> list[pymunk.Body]:
@@ -122,6 +132,11 @@ class PhysicsBatch:
         an episode a pure function of its context.
         """
         self.spaces[b], self.bodies[b] = self._new_space()
+        if self._records(self.spaces[b]) != self.n_records:
+            raise RuntimeError(
+                "build() must give every space the same bodies; pymunk lists the static body only "
+                "while it has shapes, so add static geometry in build(), not at reset"
+            )
         self._fresh[b] = True
         return self.bodies[b]
 

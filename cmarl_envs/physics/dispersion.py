@@ -166,6 +166,10 @@ class DispersionTask(PhysicsTask):
         gap = self.world.pos[:, : self.n_agents, None] - self.food[:, None]  # [B, n, F, 2]
         on = np.einsum("bnfk,bnfk->bnf", gap, gap) < self.eat_distance**2  # [B, n, F]
         fresh = on & ~self.eaten[:, None]  # [B, n, F]: on a food nobody has eaten yet
+        if not fresh.any():  # most steps: nothing to eat anywhere
+            self._reward = np.zeros(self.num_envs)
+            self._individual = np.zeros((self.num_envs, self.n_agents))
+            return
         on_count = fresh.sum(axis=1)  # [B, F]
         just_eaten = on_count > 0
         self._reward = just_eaten.sum(axis=1).astype(np.float64)
