@@ -108,9 +108,23 @@ class PhysicsBatch:
         self.inv_mass = np.zeros((num_envs, K))
         self.inv_moment = np.zeros((num_envs, K))
         self._pos_buf = np.tile(static_pose, (num_envs, 1, 1))
-        self._set_vel = [_bound(self._vel_buf[b]) for b in range(num_envs)]
-        self._set_pos = [_bound(self._pos_buf[b]) for b in range(num_envs)]
+        self._bind_buffers()
+
+    def _bind_buffers(self) -> None:
+        self._set_vel = [_bound(self._vel_buf[b]) for b in range(self.num_envs)]
+        self._set_pos = [_bound(self._pos_buf[b]) for b in range(self.num_envs)]
         self._get = pb.Buffer()
+
+    def __getstate__(self) -> dict[str, object]:
+        # pymunk's batch buffers are cffi objects that do not pickle; spaces do.
+        state = self.__dict__.copy()
+        for key in ("_set_vel", "_set_pos", "_get"):
+            del state[key]
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._bind_buffers()
 
     def _new_space(self) -> tuple[pymunk.Space, list[pymunk.Body]]:
         space = pymunk.Space()  # no pymunk gravity: PhysicsBatch.step applies it, as VMAS does
