@@ -82,6 +82,8 @@ class ContextualBatch:
         self.terminated = np.zeros(B, bool)
         self.truncated = np.zeros(B, bool)
         self.reward = np.zeros(B, np.float64)
+        self._has_mask = task.has_action_mask()
+        self._entity_obs: NDArray[np.float32] | None = None  # this step's task observations
 
     # -------------------------------------------------------------------- reset
     def reset(
@@ -98,6 +100,7 @@ class ContextualBatch:
                 self.rngs[b] = seeding.np_random(int(seeds[k]))[0]
             new_contexts.append(self._draw_context(int(b), None if pinned is None else pinned[k]))
         self.task.reset_envs(env_ids, new_contexts)
+        self._entity_obs = None
         self.steps[env_ids] = 0
         self.returns[env_ids] = 0.0
         self.reward[env_ids] = 0.0
@@ -158,6 +161,7 @@ class ContextualBatch:
         rows = np.arange(self.num_envs)[:, None]
         entity_actions[rows, self.agent_to_entity] = actions
         self.task.step(entity_actions)
+        self._entity_obs = None
         live = ~self.done
         self.steps[live] += 1
         self.reward = np.where(live, self.task.team_reward(), 0.0)
@@ -191,6 +195,8 @@ class ContextualBatch:
         if bad.any():
             b, i = np.argwhere(bad)[0]
             raise ValueError(self._where(b, i) + f"action {int(actions[b, i])} is outside Discrete({self.n_actions})")
+        if not self._has_mask:
+            return
         masks = self.action_masks()
         safe = np.clip(actions, 0, self.n_actions - 1)
         allowed = np.take_along_axis(masks, safe[..., None], axis=2)[..., 0].astype(bool)
@@ -207,10 +213,15 @@ class ContextualBatch:
     # ------------------------------------------------------------------ getters
     def observations(self) -> NDArray[np.float32]:
         """``[B, n, obs_dim]`` observations by agent name, shown context appended."""
-        obs = self.task.by_agent(self.task.observations())
+        obs = self.task.by_agent(self._task_observations())
         if self._context_obs.shape[2] == 0:
             return obs.astype(np.float32, copy=False)
         return np.concatenate([obs, self._context_obs], axis=2).astype(np.float32, copy=False)
+
+    def _task_observations(self) -> NDArray[np.float32]:
+        if self._entity_obs is None:
+            self._entity_obs = self.task.observations()
+        return self._entity_obs
 
     def action_masks(self) -> NDArray[np.int8]:
         """``[B, n, A]`` action masks by agent name."""
@@ -218,7 +229,7 @@ class ContextualBatch:
 
     def state(self) -> NDArray[np.float32]:
         """``[B, state_dim]`` global state."""
-        return self.task.state().astype(np.float32, copy=False)
+        return self.task.state(self._task_observations()).astype(np.float32, copy=False)
 
     def individual_rewards(self) -> NDArray[np.float64]:
         """``[B, n]`` per-agent shaping terms by agent name."""

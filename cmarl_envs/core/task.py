@@ -52,11 +52,16 @@ class BatchedTask(ABC):
     def bind_agents(self, agent_to_entity: NDArray[np.int64]) -> None:
         """Receive the engine's ``[B, n]`` name-to-entity map (a view, updated in place)."""
         self.agent_to_entity = agent_to_entity
+        self._rows = np.arange(self.num_envs)[:, None]
 
     def by_agent(self, x: NDArray[Any]) -> NDArray[Any]:
         """Reorder an ``[B, n, ...]`` entity-order array into agent-name order."""
-        rows = np.arange(self.num_envs)[:, None]
-        return x[rows, self.agent_to_entity]
+        return x[self._rows, self.agent_to_entity]
+
+    @classmethod
+    def has_action_mask(cls) -> bool:
+        """Whether the task can forbid actions (it overrides :meth:`action_mask`)."""
+        return cls.action_mask is not BatchedTask.action_mask
 
     # ----------------------------------------------------------- required hooks
     @abstractmethod
@@ -80,9 +85,13 @@ class BatchedTask(ABC):
         """``[B]`` whether each episode reached success or failure."""
 
     # ----------------------------------------------------------- optional hooks
-    def state(self) -> NDArray[np.float32]:
-        """``[B, state_dim]`` global state; by default every agent's observation, by name."""
-        return self.by_agent(self.observations()).reshape(self.num_envs, -1)
+    def state(self, observations: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
+        """``[B, state_dim]`` global state; by default every agent's observation, by name.
+
+        :param observations: this step's :meth:`observations`, when the caller has them.
+        """
+        obs = self.observations() if observations is None else observations
+        return self.by_agent(obs).reshape(self.num_envs, -1)
 
     def individual_reward(self) -> NDArray[np.float64]:
         """``[B, n]`` per-agent shaping terms (entity order); by default the team reward."""

@@ -90,10 +90,9 @@ class PhysicsBatch:
             raise RuntimeError("build() must add its returned dynamic bodies first, in order")
         R = self.n_records = len(ids)
         static_pose = np.frombuffer(records.float_buf(), dtype=np.float64).reshape(R, 3)
-        self.pos = np.zeros((num_envs, K, 2))
-        self.vel = np.zeros((num_envs, K, 2))
-        self.angle = np.zeros((num_envs, K))
-        self.angvel = np.zeros((num_envs, K))
+        # One record array read back in one copy per space; the named arrays are views of it.
+        self._state = np.zeros((num_envs, R, 6))
+        self._bind_views()
         #: force ``[B, K, 2]`` and torque ``[B, K]`` held over the next control step.
         self.force = np.zeros((num_envs, K, 2))
         self.torque = np.zeros((num_envs, K))
@@ -110,6 +109,13 @@ class PhysicsBatch:
         self._pos_buf = np.tile(static_pose, (num_envs, 1, 1))
         self._bind_buffers()
 
+    def _bind_views(self) -> None:
+        K = self.n_bodies
+        self.angle = self._state[:, :K, 0]  # [B, K]
+        self.pos = self._state[:, :K, 1:3]  # [B, K, 2]
+        self.vel = self._state[:, :K, 3:5]  # [B, K, 2]
+        self.angvel = self._state[:, :K, 5]  # [B, K]
+
     def _bind_buffers(self) -> None:
         self._set_vel = [_bound(self._vel_buf[b]) for b in range(self.num_envs)]
         self._set_pos = [_bound(self._pos_buf[b]) for b in range(self.num_envs)]
@@ -118,12 +124,13 @@ class PhysicsBatch:
     def __getstate__(self) -> dict[str, object]:
         # pymunk's batch buffers are cffi objects that do not pickle; spaces do.
         state = self.__dict__.copy()
-        for key in ("_set_vel", "_set_pos", "_get"):
+        for key in ("_set_vel", "_set_pos", "_get", "angle", "pos", "vel", "angvel"):
             del state[key]
         return state
 
     def __setstate__(self, state: dict[str, object]) -> None:
         self.__dict__.update(state)
+        self._bind_views()
         self._bind_buffers()
 
     def _new_space(self) -> tuple[pymunk.Space, list[pymunk.Body]]:
@@ -210,11 +217,7 @@ class PhysicsBatch:
         buf = self._get
         buf.clear()
         pb.get_space_bodies(self.spaces[b], _STATE, buf)
-        rec = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self.n_records, 6)[: self.n_bodies]
-        self.angle[b] = rec[:, 0]
-        self.pos[b] = rec[:, 1:3]
-        self.vel[b] = rec[:, 3:5]
-        self.angvel[b] = rec[:, 5]
+        self._state[b] = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self.n_records, 6)
 
     def _clamp(self) -> None:
         clipped = np.clip(self.pos, self._low, self._high)

@@ -37,23 +37,27 @@ apart), the goal at ``(goal_x, goal_y)``; everything at rest.
 ## Episode End
 Terminated when the package is on the goal: the goal disc overlaps the box (its centre is
 inside the box, or closer to the walls than ``0.09 + 4/600``, VMAS's box-sphere
-``is_overlapping``); truncated after ``max_cycles`` (default 100) steps.
+``is_overlapping``); truncated after ``max_cycles`` (default 100) steps. As in VMAS,
+about one train context in eight starts with the goal already on the package: that
+episode ends after one step, with reward 0.
 
 ## Context
 | feature | default | train | test | unit |
 |---|---|---|---|---|
 | package_x | 0 | [-1, 1] | [-1.3, -1) and (1, 1.3] | m |
 | package_y | 0 | [-1, 1] | [-1.3, -1) and (1, 1.3] | m |
-| goal_x | 0.5 | [-1, 1] | [-1.3, -1) and (1, 1.3] | m |
-| goal_y | 0.5 | [-1, 1] | [-1.3, -1) and (1, 1.3] | m |
-| agent_offset_x (per agent) | 0 | [-0.2, 0.2] | [-0.27, -0.2) and (0.2, 0.27] | m |
-| agent_offset_y (per agent) | 0 | [-0.2, 0.2] | [-0.27, -0.2) and (0.2, 0.27] | m |
+| goal_x | 0.4 | [-1, 1] | [-1.3, -1) and (1, 1.3] | m |
+| goal_y | 0.4 | [-1, 1] | [-1.3, -1) and (1, 1.3] | m |
+| agent_offset_x (per agent) | 0.2 | [-0.2, 0.2] | [-0.27, -0.2) and (0.2, 0.27] | m |
+| agent_offset_y (per agent) | 0.2 | [-0.2, 0.2] | [-0.27, -0.2) and (0.2, 0.27] | m |
 | package_mass | 50 | [35, 70] | [20, 35) and (70, 100] | kg |
 | drag | 0.25 | [0.2, 0.3] | [0.1, 0.2) and (0.3, 0.4] | 1/step |
 | agent_force_scale (per agent) | 1 | [0.7, 1.3] | [0.4, 0.7) and (1.3, 1.6] | x |
 
 VMAS draws package, goal and offsets uniformly from ``[-1, 1]`` and ``[-0.27, 0.27]``;
-offsets cannot leave the box, so their test band is the strip along the walls.
+offsets cannot leave the box, so their test band is the strip along the walls. VMAS has
+no fixed start: the defaults put the goal off the package and every agent in the box
+corner toward it, so that the default context is a real, solvable episode.
 
 ## Arguments
 ``n_agents=4`` (VMAS's and BenchMARL's), the discrete/continuous switches above, and every
@@ -82,6 +86,11 @@ PACKAGE_LENGTH = 0.6  # along x, m
 PACKAGE_WIDTH = 0.6  # along y, m
 PACKAGE_MASS = 50.0  # kg
 SPAWN_HALF = PACKAGE_LENGTH / 2 - AGENT_RADIUS  # 0.27: VMAS's offset range
+# VMAS has no fixed start. The default context is a short, solvable push: the goal off
+# the package, every agent (a scalar default puts them at one spot, and pymunk separates
+# them) in the box corner toward it.
+GOAL_DEFAULT = 0.4
+OFFSET_DEFAULT = 0.2
 SHAPING_FACTOR = 100.0
 SUBSTEPS = 5  # VMAS's world substeps for this scenario
 
@@ -89,15 +98,14 @@ SUBSTEPS = 5  # VMAS's world substeps for this scenario
 def context_features(n_agents: int) -> tuple[ContextFeature, ...]:
     """Reverse transport's context features for ``n_agents`` agents."""
     where = (-1.3, 1.3, (-1.0, 1.0))
-    offset = (-SPAWN_HALF, SPAWN_HALF, (-0.2, 0.2))
+    offset = (OFFSET_DEFAULT, -SPAWN_HALF, SPAWN_HALF, (-0.2, 0.2))
     return (
         ContextFeature("package_x", 0.0, *where, unit="m", description="start position of the package, x"),
         ContextFeature("package_y", 0.0, *where, unit="m", description="start position of the package, y"),
-        ContextFeature("goal_x", 0.5, *where, unit="m", description="goal position, x"),
-        ContextFeature("goal_y", 0.5, *where, unit="m", description="goal position, y"),
+        ContextFeature("goal_x", GOAL_DEFAULT, *where, unit="m", description="goal position, x"),
+        ContextFeature("goal_y", GOAL_DEFAULT, *where, unit="m", description="goal position, y"),
         ContextFeature(
             "agent_offset_x",
-            0.0,
             *offset,
             unit="m",
             description="agent start relative to the package centre, x",
@@ -106,7 +114,6 @@ def context_features(n_agents: int) -> tuple[ContextFeature, ...]:
         ),
         ContextFeature(
             "agent_offset_y",
-            0.0,
             *offset,
             unit="m",
             description="agent start relative to the package centre, y",

@@ -46,15 +46,16 @@ Never terminated; truncated after ``max_cycles`` (default 100) steps.
 | line_mass | 30 | [20, 40] | [10, 20) and (40, 60] | kg |
 | desired_velocity | 0.05 | [0.03, 0.07] | [0.01, 0.03) and (0.07, 0.12] | rad/s |
 | line_angle | 0 | [-pi/4, pi/4] | [-pi/2, -pi/4) and (pi/4, pi/2] | rad |
-| agent_x (per agent) | 0 | [-1, 1] | [-1.3, -1) and (1, 1.3] | m |
-| agent_y (per agent) | 0 | [-1, 1] | [-1.3, -1) and (1, 1.3] | m |
+| agent_x (per agent) | 0.25 | [-1, 1] | [-1.3, -1) and (1, 1.3] | m |
+| agent_y (per agent) | -0.1 | [-1, 1] | [-1.3, -1) and (1, 1.3] | m |
 | drag | 0.25 | [0.2, 0.3] | [0.1, 0.2) and (0.3, 0.4] | 1/step |
 | agent_force_scale (per agent) | 1 | [0.7, 1.3] | [0.4, 0.7) and (1.3, 1.6] | x |
 
 ``line_length`` defaults to BenchMARL's 1 (VMAS's own default, 2, lies in the test band).
 A line at ``theta`` and at ``theta + pi`` is the same line, so the angle bands split lines
 by orientation: near-horizontal ones for training, near-vertical ones for testing. VMAS
-draws the angle from ``[-pi/2, pi/2]`` and agents from ``[-1, 1]^2``.
+draws the angle from ``[-pi/2, pi/2]`` and agents from ``[-1, 1]^2``, with no fixed start;
+the default puts every agent at ``(0.25, -0.1)``, just below the line (pymunk separates them).
 
 ## Arguments
 ``n_agents=4`` (VMAS's and BenchMARL's), the discrete/continuous switches above, and every
@@ -81,6 +82,9 @@ AGENT_RADIUS = 0.03
 LINE_LENGTH = 1.0  # m, BenchMARL's (VMAS: 2)
 LINE_MASS = 30.0  # kg
 DESIRED_VELOCITY = 0.05  # rad/s
+# VMAS has no fixed start. A scalar default puts every agent at one spot (pymunk separates
+# them): just below the right half of the line, so that the default context can be spun.
+AGENT_X, AGENT_Y = 0.25, -0.1
 
 
 def context_features(n_agents: int) -> tuple[ContextFeature, ...]:
@@ -109,10 +113,10 @@ def context_features(n_agents: int) -> tuple[ContextFeature, ...]:
             description="start angle of the line",
         ),
         ContextFeature(
-            "agent_x", 0.0, *spawn, unit="m", description="agent start position, x", size=n_agents, per_agent=True
+            "agent_x", AGENT_X, *spawn, unit="m", description="agent start position, x", size=n_agents, per_agent=True
         ),
         ContextFeature(
-            "agent_y", 0.0, *spawn, unit="m", description="agent start position, y", size=n_agents, per_agent=True
+            "agent_y", AGENT_Y, *spawn, unit="m", description="agent start position, y", size=n_agents, per_agent=True
         ),
         drag_feature(),
         force_scale_feature(n_agents),
