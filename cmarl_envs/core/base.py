@@ -6,6 +6,7 @@ everything else (spaces, contexts, masks, limits, infos, bad-input errors) is he
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
@@ -115,9 +116,9 @@ class CMARLParallelEnv(ParallelEnv):
 
     @property
     def context(self) -> dict[str, Any]:
-        """The ground-truth context of the current episode (JSON-serialisable)."""
+        """The ground-truth context of the current episode (JSON-serialisable; a copy)."""
         self._require_reset()
-        return self.engine.contexts[0]
+        return copy.deepcopy(self.engine.contexts[0])
 
     @property
     def context_id(self) -> str:

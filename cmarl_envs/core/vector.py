@@ -9,6 +9,7 @@ action. Registered as each batched task's ``vector_entry_point``.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -154,7 +155,7 @@ class BatchedJointVectorEnv(VectorEnv):
     def _objects(self, values: list[Any], ids: NDArray[np.int64]) -> NDArray[Any]:
         out = np.full(self.num_envs, None, dtype=object)
         for b, v in zip(ids, values):
-            out[b] = v
+            out[b] = copy.deepcopy(v)  # callers keep infos; they must not alias the live context
         return out
 
     def _stack(self, stats: list[Mapping[str, Any]], ids: NDArray[np.int64]) -> dict[str, NDArray[Any]]:
