@@ -56,3 +56,15 @@ def test_module_qualified_ids_work_in_a_fresh_interpreter():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd="/", timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+def test_docs_list_every_physics_context_feature():
+    docs = (pathlib.Path(__file__).parents[2] / "docs" / "physics.md").read_text()
+    for name in cmarl_envs.list_envs():
+        if "physics" not in TASKS[name]:
+            continue
+        start = docs.index(f"(`{name}`, `{gym_id(name)}`)")
+        end = docs.find("\n## ", start)
+        section = docs[start : end if end > 0 else None]
+        for f in cmarl_envs.make(name).get_context_features():
+            assert f"| {f.name}" in section or f"| `{f.name}`" in section, f"docs/physics.md: {name} does not document {f.name}"
