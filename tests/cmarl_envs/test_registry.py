@@ -67,4 +67,6 @@ def test_docs_list_every_physics_context_feature():
         end = docs.find("\n## ", start)
         section = docs[start : end if end > 0 else None]
         for f in cmarl_envs.make(name).get_context_features():
-            assert f"| {f.name}" in section or f"| `{f.name}`" in section, f"docs/physics.md: {name} does not document {f.name}"
+            assert f"| {f.name}" in section or f"| `{f.name}`" in section, (
+                f"docs/physics.md: {name} does not document {f.name}"
+            )
