@@ -9,8 +9,10 @@ scenario kwargs, batch size and action type (``Discrete(9)``) on the CPU, with
 ``ParallelEnv`` (dict API, one episode) is timed too, as an extra column.
 
 Workload, timed after ``reset`` and a short warm-up: env-steps = B * steps. Ours resets
-finished episodes itself (autoreset, ``max_cycles=100``); VMAS is stepped as it comes
-(``max_steps=None``, its default infinite horizon), so it never pays for a reset.
+finished episodes itself (autoreset, at each task's default ``max_cycles``); VMAS is
+stepped as it comes (``max_steps=None``, its default infinite horizon), so it never pays
+for a reset. Each rate is the best of ``--repeats`` measurements, ours and VMAS taken in
+turn, since a shared machine's load comes and goes.
 
 The project's bar: at B = 8 at least 10x VMAS's CPU rate on every task, and at B = 64 not
 slower than VMAS.
@@ -267,7 +269,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     group.add_argument("--steps", type=int, default=None, help="timed steps per measurement")
     group.add_argument("--seconds", type=float, default=1.0, help="minimum timed duration per measurement (default 1)")
     p.add_argument("--repeats", type=int, default=3, help="measurements per rate; the best is kept (default 3)")
-    p.add_argument("--vmas-threads", type=int, default=1, help="torch threads for VMAS (default 1, as the note's figures)")
+    p.add_argument(
+        "--vmas-threads", type=int, default=1, help="torch threads for VMAS (default 1, as the note's figures)"
+    )
     p.add_argument("--no-vmas", action="store_true", help="skip VMAS even when it is installed")
     p.add_argument("--no-pettingzoo", action="store_true", help="skip the PettingZoo ParallelEnv column")
     p.add_argument("--seed", type=int, default=0)
