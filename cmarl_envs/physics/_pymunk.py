@@ -7,10 +7,12 @@ the world's semidims.
 
 pymunk's own step integrates positions *before* velocities (``x += v dt`` with the
 previous velocity, then ``v += F/m dt``), which would lag VMAS by one step of
-acceleration. :class:`PhysicsBatch` therefore does the velocity update itself: per
-substep it writes ``v + (F/m + g) sub_dt`` (after drag at the first) with pymunk's batch
-API (one call per space, not per body), then lets pymunk move the bodies and resolve
-contacts with no force or gravity of its own, and reads the state back in one call per
+acceleration. :class:`PhysicsBatch` therefore writes the first substep's velocity
+itself, ``(1 - drag) v + (F/m + g) sub_dt``, with pymunk's batch API (one call per space,
+not per body), and lets pymunk move the bodies and resolve contacts. pymunk's velocity
+update at the end of each substep (``v += f/m sub_dt``, with the held force plus ``m g``
+written before every substep but the last, and no gravity or damping of pymunk's own)
+then gives the next substep its VMAS velocity. The state is read back in one call per
 space. Without contacts this is VMAS's integration exactly; terminal speed under a
 constant force is VMAS's ``(F/m) * dt / drag``.
 
@@ -29,6 +31,14 @@ import pymunk
 import pymunk.batch as pb
 from numpy.typing import NDArray
 
+try:  # pymunk's compiled module, for the direct calls of _SpaceIO
+    from pymunk._chipmunk import ffi as _ffi
+    from pymunk._chipmunk import lib as _lib
+
+    _C: tuple[object, object] | None = (_ffi, _lib)
+except ImportError:  # pragma: no cover - another pymunk layout: use the public API
+    _C = None
+
 #: VMAS's defaults (``vmas/simulator/utils.py``, ``World.__init__``).
 DT = 0.1  # seconds per control step
 DRAG = 0.25  # fraction of velocity lost per control step
@@ -42,6 +52,7 @@ COLLISION_BIAS = 0.0
 _STATE = pb.BodyFields.ANGLE | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
 _VEL = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
 _POS = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
+_FORCE = pb.BodyFields.FORCE | pb.BodyFields.TORQUE
 
 Builder = Callable[[pymunk.Space], list[pymunk.Body]]
 
@@ -102,8 +113,10 @@ class PhysicsBatch:
         self._low, self._high = low, -low
         self._clamped = x_semidim is not None or y_semidim is not None
         self._vel_buf = np.zeros((num_envs, R, 3))
+        self._force_buf = np.zeros((num_envs, R, 3))
         self._gravity_vec = np.asarray(gravity, dtype=np.float64)
         #: inverse masses and moments ``[B, K]``, read from the bodies at each reset.
+        self.mass = np.ones((num_envs, K))
         self.inv_mass = np.zeros((num_envs, K))
         self.inv_moment = np.zeros((num_envs, K))
         self._pos_buf = np.tile(static_pose, (num_envs, 1, 1))
@@ -117,14 +130,15 @@ class PhysicsBatch:
         self.angvel = self._state[:, :K, 5]  # [B, K]
 
     def _bind_buffers(self) -> None:
-        self._set_vel = [_bound(self._vel_buf[b]) for b in range(self.num_envs)]
-        self._set_pos = [_bound(self._pos_buf[b]) for b in range(self.num_envs)]
-        self._get = pb.Buffer()
+        self._io = [self._space_io(b) for b in range(self.num_envs)]
+
+    def _space_io(self, b: int) -> _SpaceIO:
+        return _SpaceIO(self.spaces[b], self._vel_buf[b], self._force_buf[b], self._pos_buf[b])
 
     def __getstate__(self) -> dict[str, object]:
         # pymunk's batch buffers are cffi objects that do not pickle; spaces do.
         state = self.__dict__.copy()
-        for key in ("_set_vel", "_set_pos", "_get", "angle", "pos", "vel", "angvel"):
+        for key in ("_io", "angle", "pos", "vel", "angvel"):
             del state[key]
         return state
 
@@ -153,6 +167,7 @@ class PhysicsBatch:
         an episode a pure function of its context.
         """
         self.spaces[b], self.bodies[b] = self._new_space()
+        self._io[b] = self._space_io(b)
         if self._records(self.spaces[b]) != self.n_records:
             raise RuntimeError(
                 "build() must give every space the same bodies; pymunk lists the static body only "
@@ -179,7 +194,8 @@ class PhysicsBatch:
             self._fresh[b] = False
             self._read(int(b))
             bodies = self.bodies[b]
-            self.inv_mass[b] = [1.0 / body.mass for body in bodies]
+            self.mass[b] = [body.mass for body in bodies]
+            self.inv_mass[b] = 1.0 / self.mass[b]
             self.inv_moment[b] = [0.0 if body.moment == float("inf") else 1.0 / body.moment for body in bodies]
         self.force[env_ids] = 0.0
         self.torque[env_ids] = 0.0
@@ -187,37 +203,30 @@ class PhysicsBatch:
     # ------------------------------------------------------------------- step
     def step(self) -> None:
         """One control step of every env: drag, then ``substeps`` substeps under the held forces."""
-        sub_dt = self.dt / self.substeps
-        K, vel = self.n_bodies, self._vel_buf
-        dv = (self.force * self.inv_mass[..., None] + self._gravity_vec) * sub_dt  # [B, K, 2]
-        dw = self.torque * self.inv_moment * sub_dt  # [B, K]
+        S, K = self.substeps, self.n_bodies
+        sub_dt = self.dt / S
+        accel = self.force * self.inv_mass[..., None] + self._gravity_vec  # [B, K, 2]
         keep = 1.0 - self.drag
-        vel[:, :K, :2] = self.vel * keep[..., None] + dv
-        vel[:, :K, 2] = self.angvel * keep + dw
-        for b, space in enumerate(self.spaces):
-            for s in range(self.substeps):
-                if s > 0:  # the contacts of the last substep changed the velocities
-                    self._read_velocity(b)
-                    vel[b, :K, :2] += dv[b]
-                    vel[b, :K, 2] += dw[b]
-                pb.set_space_bodies(space, _VEL, self._set_vel[b])
-                space.step(sub_dt)
-            self._read(b)
+        vel = self._vel_buf
+        vel[:, :K, :2] = self.vel * keep[..., None] + accel * sub_dt
+        vel[:, :K, 2] = self.angvel * keep + self.torque * self.inv_moment * sub_dt
+        if S > 1:
+            # pymunk adds f/m sub_dt to v at the end of a substep, after moving the bodies:
+            # that is the velocity of the next substep, so substeps 1.. need only the force.
+            self._force_buf[:, :K, :2] = self.force + self.mass[..., None] * self._gravity_vec
+            self._force_buf[:, :K, 2] = self.torque
+        for b, io in enumerate(self._io):
+            io.set_velocity()
+            for s in range(S):
+                if s < S - 1:  # pymunk zeroes forces after every step
+                    io.set_force()
+                io.step(sub_dt)
+            io.read(self._state[b])
         if self._clamped:
             self._clamp()
 
-    def _read_velocity(self, b: int) -> None:
-        buf = self._get
-        buf.clear()
-        pb.get_space_bodies(self.spaces[b], _VEL, buf)
-        rec = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self.n_records, 3)
-        self._vel_buf[b, : self.n_bodies] = rec[: self.n_bodies]
-
     def _read(self, b: int) -> None:
-        buf = self._get
-        buf.clear()
-        pb.get_space_bodies(self.spaces[b], _STATE, buf)
-        self._state[b] = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self.n_records, 6)
+        self._io[b].read(self._state[b])
 
     def _clamp(self) -> None:
         clipped = np.clip(self.pos, self._low, self._high)
@@ -229,13 +238,91 @@ class PhysicsBatch:
         self._pos_buf[out, :K, 0] = self.angle[out]
         self._pos_buf[out, :K, 1:] = clipped[out]
         for b in out:  # dynamic shapes are re-indexed by pymunk at the next step
-            pb.set_space_bodies(self.spaces[b], _POS, self._set_pos[b])
+            self._io[b].set_pose()
+
+
+class _SpaceIO:
+    """Array I/O and stepping of one space through pymunk's C batch iterators.
+
+    pymunk's Python wrappers (``pymunk.batch.set_space_bodies``, ``Space.step``) build cffi
+    structs and check callbacks on every call, several microseconds each; calling the same
+    C functions with structs built once is about five times cheaper per env-step. Where
+    pymunk's internals differ (another major version), the public API is used instead.
+    Nothing is added to or removed from a space while it steps, so ``Space.step``'s
+    post-step bookkeeping has nothing to do.
+
+    :param vel: ``[R, 3]`` velocity records to write (vx, vy, angular velocity).
+    :param force: ``[R, 3]`` force records to write (fx, fy, torque).
+    :param pose: ``[R, 3]`` pose records to write (angle, x, y).
+    """
+
+    def __init__(
+        self, space: pymunk.Space, vel: NDArray[np.float64], force: NDArray[np.float64], pose: NDArray[np.float64]
+    ) -> None:
+        self.space = space
+        self._buffers = {key: _bound(arr) for key, arr in (("vel", vel), ("force", force), ("pose", pose))}
+        self._get = pb.Buffer()
+        self._fast = _C is not None and hasattr(space, "_space") and hasattr(self._get, "_float_arr")
+        if self._fast:
+            ffi, lib = _C
+            self._ptr = space._space
+            self._setter = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
+            self._getter = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
+            self._data = {
+                key: _batched(ffi, self._buffers[key], fields)
+                for key, fields in (("vel", _VEL), ("force", _FORCE), ("pose", _POS))
+            }
+            self._get_data = _batched(ffi, self._get, _STATE)
+
+    def _set(self, key: str, fields: pb.BodyFields) -> None:
+        if self._fast:
+            self._buffers[key]._float_arr.num = 0  # the setter reads from the start
+            _C[1].cpSpaceEachBody(self._ptr, self._setter, self._data[key])
+        else:
+            pb.set_space_bodies(self.space, fields, self._buffers[key])
+
+    def set_velocity(self) -> None:
+        """Write the velocity records."""
+        self._set("vel", _VEL)
+
+    def set_force(self) -> None:
+        """Write the force records (pymunk clears forces after each step)."""
+        self._set("force", _FORCE)
+
+    def set_pose(self) -> None:
+        """Write the pose records."""
+        self._set("pose", _POS)
+
+    def step(self, dt: float) -> None:
+        """Advance the space by ``dt``."""
+        if self._fast:
+            _C[1].cpSpaceStep(self._ptr, dt)
+        else:
+            self.space.step(dt)
+
+    def read(self, out: NDArray[np.float64]) -> None:
+        """Read (angle, x, y, vx, vy, angular velocity) of every body into ``out`` ``[R, 6]``."""
+        buf = self._get
+        buf.clear()
+        if self._fast:
+            _C[1].cpSpaceEachBody(self._ptr, self._getter, self._get_data)
+        else:
+            pb.get_space_bodies(self.space, _STATE, buf)
+        out[:] = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(out.shape)
 
 
 def _bound(arr: NDArray[np.float64]) -> pb.Buffer:
     buf = pb.Buffer()
     buf.set_float_buf(arr.reshape(-1))
     return buf
+
+
+def _batched(ffi: object, buf: pb.Buffer, fields: pb.BodyFields) -> object:
+    data = ffi.new("pmBatchedData *")
+    data.fields = fields.value
+    data.floatArray = buf._float_arr
+    data.intArray = buf._int_arr
+    return data
 
 
 def circle(

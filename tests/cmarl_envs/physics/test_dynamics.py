@@ -97,3 +97,27 @@ def test_matches_vmas_dispersion_step_for_step():
         theirs.append(np.stack([o[0, :4].numpy() for o in vobs]))
     ours = _trajectory(list(actions), continuous=True)
     np.testing.assert_allclose(ours, np.stack(theirs), atol=1e-5)
+
+
+@pytest.mark.parametrize("name", [n for n in TASK_NAMES if n in ("balance", "passage", "reverse_transport", "wheel")])
+def test_direct_pymunk_calls_match_the_public_api(name, monkeypatch):
+    from cmarl_envs.physics import _pymunk
+
+    actions = np.random.default_rng(0).integers(0, 9, size=(40, 5))
+
+    def run():
+        env = cmarl_envs.make(name, max_cycles=40)
+        obs, _ = env.reset(seed=3)
+        trace = [np.stack(list(obs.values()))]
+        for a in actions:
+            obs, *_ = env.step({n: int(a[i]) for i, n in enumerate(env.agents)})
+            trace.append(np.stack(list(obs.values())))
+            if not env.agents:
+                break
+        return env.task.world._io[0]._fast, np.stack(trace)
+
+    fast, direct = run()
+    monkeypatch.setattr(_pymunk, "_C", None)
+    slow, public = run()
+    assert fast and not slow
+    np.testing.assert_array_equal(direct, public)
