@@ -83,6 +83,8 @@ class ContextualBatch:
         self.truncated = np.zeros(B, bool)
         self.reward = np.zeros(B, np.float64)
         self._has_mask = task.has_action_mask()
+        self._rows = np.arange(B)[:, None]
+        self._all_allowed = np.ones((B, n, task.n_actions), np.int8)
         self._entity_obs: NDArray[np.float32] | None = None  # this step's task observations
 
     # -------------------------------------------------------------------- reset
@@ -158,14 +160,13 @@ class ContextualBatch:
         """
         self.check_actions(actions)
         entity_actions = np.empty_like(actions)
-        rows = np.arange(self.num_envs)[:, None]
-        entity_actions[rows, self.agent_to_entity] = actions
+        entity_actions[self._rows, self.agent_to_entity] = actions
         self.task.step(entity_actions)
         self._entity_obs = None
         live = ~self.done
-        self.steps[live] += 1
+        self.steps += live
         self.reward = np.where(live, self.task.team_reward(), 0.0)
-        self.returns[live] += self.reward[live]
+        self.returns += self.reward
         self.terminated = live & self.task.terminated()
         self.truncated = live & ~self.terminated & (self.steps >= self.max_cycles)
         self.done |= self.terminated | self.truncated
@@ -225,6 +226,8 @@ class ContextualBatch:
 
     def action_masks(self) -> NDArray[np.int8]:
         """``[B, n, A]`` action masks by agent name."""
+        if not self._has_mask:
+            return self._all_allowed.copy()
         return self.task.by_agent(self.task.action_mask())
 
     def state(self) -> NDArray[np.float32]:

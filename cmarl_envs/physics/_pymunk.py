@@ -273,6 +273,8 @@ class _SpaceIO:
                 for key, fields in (("vel", _VEL), ("force", _FORCE), ("pose", _POS))
             }
             self._get_data = _batched(ffi, self._get, _STATE)
+            self._view_ptr: object = None
+            self._view: NDArray[np.float64] | None = None
 
     def _set(self, key: str, fields: pb.BodyFields) -> None:
         if self._fast:
@@ -302,13 +304,19 @@ class _SpaceIO:
 
     def read(self, out: NDArray[np.float64]) -> None:
         """Read (angle, x, y, vx, vy, angular velocity) of every body into ``out`` ``[R, 6]``."""
-        buf = self._get
-        buf.clear()
-        if self._fast:
-            _C[1].cpSpaceEachBody(self._ptr, self._getter, self._get_data)
-        else:
-            pb.get_space_bodies(self.space, _STATE, buf)
-        out[:] = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(out.shape)
+        if not self._fast:
+            self._get.clear()
+            pb.get_space_bodies(self.space, _STATE, self._get)
+            out[:] = np.frombuffer(self._get.float_buf(), dtype=np.float64).reshape(out.shape)
+            return
+        records = self._get._float_arr
+        records.num = 0
+        _C[1].cpSpaceEachBody(self._ptr, self._getter, self._get_data)
+        if records.arr != self._view_ptr:  # pymunk grew its array: look at the new one
+            ffi = _C[0]
+            self._view_ptr = records.arr
+            self._view = np.frombuffer(ffi.buffer(records.arr, out.size * 8), dtype=np.float64).reshape(out.shape)
+        out[:] = self._view
 
 
 def _bound(arr: NDArray[np.float64]) -> pb.Buffer:
