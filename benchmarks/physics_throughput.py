@@ -26,7 +26,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import importlib
 import platform
 import sys
 import time
@@ -39,7 +38,7 @@ import gymnasium
 import numpy as np
 
 import cmarl_envs
-from cmarl_envs.core.registry import TASKS, gym_id
+from cmarl_envs.core.registry import gym_id
 
 #: our task -> (VMAS scenario, the scenario kwargs that match our defaults; BenchMARL's).
 VMAS_SCENARIOS: dict[str, tuple[str, dict[str, object]]] = {
@@ -144,20 +143,6 @@ def vmas_rate(task: str, batch: int, budget: Budget, seed: int) -> tuple[float, 
 
 
 # ----------------------------------------------------------------------------- running
-def physics_tasks() -> list[str]:
-    """Every physics task name the registry lists."""
-    return [name for name in cmarl_envs.list_envs() if TASKS[name].startswith("cmarl_envs.physics.")]
-
-
-def importable(task: str) -> bool:
-    """Whether the task's module imports (a task being written has none yet)."""
-    try:
-        importlib.import_module(TASKS[task])
-    except ImportError:
-        return False
-    return True
-
-
 def vmas_available() -> bool:
     try:
         import vmas  # noqa: F401
@@ -172,7 +157,7 @@ def measure(task: str, batch_sizes: list[int], budget: Budget, seed: int, with_v
     Ours and VMAS alternate within each repeat, so a load spike on a shared machine hits
     both rather than one.
     """
-    if not importable(task):
+    if not cmarl_envs.is_available(task):
         return [Row(task, b, status="pending") for b in batch_sizes]
     rows = []
     for b in batch_sizes:
@@ -277,7 +262,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--markdown", action="store_true", help="print Markdown tables, ready for docs/benchmarks.md")
     args = p.parse_args(argv)
-    known = physics_tasks()
+    known = cmarl_envs.list_envs("physics")
     for name in args.tasks or []:
         if name not in known:
             p.error(f"unknown physics task {name!r}; choose from {known}")
@@ -299,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(args.vmas_threads)
     budget = Budget(args.steps, args.seconds, args.repeats)
     rows: list[Row] = []
-    for task in args.tasks or physics_tasks():
+    for task in args.tasks or cmarl_envs.list_envs("physics"):
         rows += measure(task, args.batch_sizes, budget, args.seed, with_vmas, not args.no_pettingzoo)
 
     how = f"{args.steps} steps" if args.steps is not None else f"at least {args.seconds:g} s"

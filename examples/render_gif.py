@@ -15,7 +15,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,7 @@ import numpy as np
 from PIL import Image
 
 import cmarl_envs
-from cmarl_envs.core.registry import TASKS, task_module
+from cmarl_envs.core.registry import task_module
 
 DEFAULT_OUT = "outputs/{task}.gif"
 
@@ -68,22 +67,10 @@ def save_gif(frames: list[np.ndarray], path: Path, fps: float) -> None:
     images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
 
 
-def physics_tasks() -> list[str]:
-    return [name for name in cmarl_envs.list_envs() if TASKS[name].startswith("cmarl_envs.physics.")]
-
-
-def importable(task: str) -> bool:
-    try:
-        importlib.import_module(TASKS[task])
-    except ImportError:
-        return False
-    return True
-
-
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description="Save one episode of a cmarl physics task as an animated GIF")
     which = p.add_mutually_exclusive_group()
-    which.add_argument("--task", default="balance", choices=physics_tasks())
+    which.add_argument("--task", default="balance", choices=cmarl_envs.list_envs("physics"))
     which.add_argument("--all", action="store_true", help="every physics task whose module imports")
     p.add_argument("--policy", choices=("random", "zero"), default="random")
     p.add_argument("--seed", type=int, default=0)
@@ -100,9 +87,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    tasks = physics_tasks() if args.all else [args.task]
+    tasks = cmarl_envs.list_envs("physics") if args.all else [args.task]
     for task in tasks:
-        if not importable(task):
+        if not cmarl_envs.is_available(task):
             print(f"{task}: skipped (its module is not written yet)")
             continue
         frames, total = rollout_frames(task, args.policy, args.seed, args.max_cycles)

@@ -27,9 +27,24 @@ TASKS: MappingProxyType[str, str] = MappingProxyType(
 NAMESPACE = "cmarl_envs"
 
 
-def list_envs() -> list[str]:
-    """Every task name that :func:`make` accepts."""
-    return list(TASKS)
+def list_envs(family: str | None = None) -> list[str]:
+    """Every task name that :func:`make` accepts, or those of one family (``"physics"``)."""
+    if family is None:
+        return list(TASKS)
+    names = [name for name, module in TASKS.items() if module.split(".")[1] == family]
+    if not names:
+        families = sorted({module.split(".")[1] for module in TASKS.values()})
+        raise ValueError(f"unknown family {family!r}; families: {families}")
+    return names
+
+
+def is_available(name: str) -> bool:
+    """Whether task ``name`` can be built here (its family's simulator imports)."""
+    try:
+        task_module(name)
+    except ImportError:
+        return False
+    return True
 
 
 def task_module(name: str) -> ModuleType:

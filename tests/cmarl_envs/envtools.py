@@ -2,28 +2,12 @@
 
 from __future__ import annotations
 
-import importlib
-
 import numpy as np
 
 import cmarl_envs
-from cmarl_envs.core.registry import TASKS
 
-
-def available_tasks() -> list[str]:
-    """Task names whose module imports here (a family's simulator may be missing)."""
-    names = []
-    for name in cmarl_envs.list_envs():
-        try:
-            importlib.import_module(TASKS[name])
-        except ImportError:
-            continue
-        names.append(name)
-    return names
-
-
-TASK_NAMES = available_tasks()
-PHYSICS_TASKS = [n for n in TASK_NAMES if TASKS[n].startswith("cmarl_envs.physics.")]
+TASK_NAMES = [name for name in cmarl_envs.list_envs() if cmarl_envs.is_available(name)]
+PHYSICS_TASKS = [name for name in cmarl_envs.list_envs("physics") if name in TASK_NAMES]
 
 
 def rollout(env, actions: np.ndarray, seed: int | None = 0, options: dict | None = None):

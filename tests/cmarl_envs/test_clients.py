@@ -21,18 +21,16 @@ import numpy as np
 import pytest
 
 import cmarl_envs
-from cmarl_envs.core.registry import TASKS, gym_id
+from cmarl_envs.core.registry import gym_id
 
 ROOT = Path(__file__).resolve().parents[2]
-PHYSICS = [name for name in cmarl_envs.list_envs() if TASKS[name].startswith("cmarl_envs.physics.")]
+PHYSICS = cmarl_envs.list_envs("physics")
 
 
 def require_task(name: str) -> None:
-    """Skip unless the task's module imports (tasks are written in parallel)."""
-    try:
-        importlib.import_module(TASKS[name])
-    except ImportError as exc:
-        pytest.skip(f"{name}: module not written yet ({exc})")
+    """Skip unless the task can be built here."""
+    if not cmarl_envs.is_available(name):
+        pytest.skip(f"{name}: its simulator does not import here")
 
 
 def load_example(stem: str) -> ModuleType:

@@ -70,3 +70,12 @@ def test_docs_list_every_physics_context_feature():
             assert f"| {f.name}" in section or f"| `{f.name}`" in section, (
                 f"docs/physics.md: {name} does not document {f.name}"
             )
+
+
+def test_list_envs_by_family():
+    assert cmarl_envs.list_envs("physics") == ["balance", "dispersion", "passage", "reverse_transport", "wheel"]
+    assert all(cmarl_envs.is_available(n) for n in cmarl_envs.list_envs("physics"))
+    with pytest.raises(ValueError, match="unknown family 'chess'"):
+        cmarl_envs.list_envs("chess")
+    with pytest.raises(ValueError, match="unknown task"):
+        cmarl_envs.is_available("chess")
