@@ -7,6 +7,8 @@ import json
 import numpy as np
 import pytest
 from envtools import PHYSICS_TASKS, TASK_NAMES, rollout
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import cmarl_envs
 from cmarl_envs.core.context import ContextFeature, ContextSampler
@@ -210,3 +212,25 @@ def test_in_episode_schedule_switches_the_phase():
         _, _, _, _, infos = env.step({a: 0 for a in env.agents})
         phases.append(infos["agent_0"]["context_phase"])
     assert phases == ["morning"] * 3 + ["evening"] * 3
+
+
+@given(
+    edges=st.lists(st.floats(-100, 100, allow_nan=False), min_size=4, max_size=4, unique=True).map(sorted),
+    integer=st.booleans(),
+    seed=st.integers(0, 2**32 - 1),
+)
+@settings(max_examples=60, deadline=None, derandomize=True, database=None)
+def test_any_declared_feature_samples_disjoint_splits(edges, integer, seed):
+    low, lo, hi, high = (float(round(e)) for e in edges) if integer else edges
+    if integer and len({low, lo, hi, high}) < 4:
+        return
+    f = ContextFeature("x", lo, low, high, (lo, hi), integer=integer, size=3)
+    rng = np.random.default_rng(seed)
+    for _ in range(5):
+        train, test = np.array(f.sample(rng, "train")), np.array(f.sample(rng, "test"))
+        assert ((train >= lo) & (train <= hi)).all()
+        assert not ((test >= lo) & (test <= hi)).any()
+        assert ((test >= low) & (test <= high)).all()
+        assert f.validate(test.tolist()) == test.tolist()
+    with pytest.raises(ValueError, match="out of range"):
+        f.validate([high + 1, lo, lo])
