@@ -21,7 +21,17 @@ TASKS: MappingProxyType[str, str] = MappingProxyType(
         "passage": "cmarl_envs.physics.passage_v0",
         "reverse_transport": "cmarl_envs.physics.reverse_transport_v0",
         "wheel": "cmarl_envs.physics.wheel_v0",
+        **{
+            f"{race}_{size}": "cmarl_envs.skirmish.skirmish_v0"
+            for race in ("terran", "protoss", "zerg")
+            for size in ("5_vs_5", "5_vs_6", "10_vs_10", "10_vs_11")
+        },
     }
+)
+
+#: constructor arguments a name stands for, where one module holds several presets.
+PRESETS: MappingProxyType[str, dict[str, Any]] = MappingProxyType(
+    {name: {"scenario": name} for name, module in TASKS.items() if module.startswith("cmarl_envs.skirmish.")}
 )
 
 NAMESPACE = "cmarl_envs"
@@ -56,7 +66,7 @@ def task_module(name: str) -> ModuleType:
 
 def make(name: str, **kwargs: Any) -> ParallelEnv:
     """Build task ``name`` as a PettingZoo ParallelEnv; ``kwargs`` go to its constructor."""
-    return task_module(name).parallel_env(**kwargs)
+    return task_module(name).parallel_env(**{**PRESETS.get(name, {}), **kwargs})
 
 
 def gym_id(name: str, version: int = 0) -> str:
@@ -76,6 +86,7 @@ def make_vector(name: str, num_envs: int = 1, **kwargs: Any) -> gymnasium.vector
     """Gymnasium vector entry point: ``num_envs`` episodes of task ``name`` in one process."""
     from cmarl_envs.core.vector import BatchedJointVectorEnv
 
+    kwargs = {**PRESETS.get(name, {}), **kwargs}
     return BatchedJointVectorEnv(task_module(name).task_class, num_envs=num_envs, **kwargs)
 
 
