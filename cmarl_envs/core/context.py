@@ -169,6 +169,8 @@ class ContextSampler:
     :param contexts: optional ``{id: partial_context}``; persists across resets.
     :param context_selector: ``"round_robin"``, ``"random"``, ``"static"`` (always the
         first id), or a callable ``(rng, ids, episode_index) -> id``.
+    :param joint_sampler: optional ``(rng, distribution, partial) -> dict | None`` that draws
+        the features ``partial`` lacks jointly (a task's ``sample_context``).
     """
 
     def __init__(
@@ -177,6 +179,7 @@ class ContextSampler:
         distribution: str = "train",
         contexts: Mapping[Any, Mapping[str, Any]] | None = None,
         context_selector: Selector = "round_robin",
+        joint_sampler: Callable[[np.random.Generator, str, dict[str, Any]], dict[str, Any] | None] | None = None,
     ) -> None:
         if distribution not in DISTRIBUTIONS:
             raise ValueError(f"context_distribution={distribution!r}: expected one of {DISTRIBUTIONS}")
@@ -190,6 +193,7 @@ class ContextSampler:
             if len(contexts) == 0:
                 raise ValueError("contexts={} is empty: give at least one context or None")
             self.contexts = {cid: self.validate(c) for cid, c in contexts.items()}
+        self.joint_sampler = joint_sampler
         self._episode = 0
 
     def validate(self, partial: Mapping[str, Any]) -> dict[str, Any]:
@@ -215,6 +219,11 @@ class ContextSampler:
         self._episode += 1
         if pinned is not None:
             base.update(self.validate(pinned))
+        joint = None
+        if self.joint_sampler is not None and any(name not in base for name in self.features):
+            joint = self.joint_sampler(rng, self.distribution, dict(base))
+        if joint:
+            base.update({k: self.features[k].validate(v) for k, v in joint.items() if k not in base})
         values = {
             name: base[name] if name in base else f.sample(rng, self.distribution) for name, f in self.features.items()
         }

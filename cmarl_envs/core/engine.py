@@ -50,8 +50,9 @@ class ContextualBatch:
         self.num_envs, self.n_agents, self.n_actions = B, n, task.n_actions
         self.agent_names = [f"agent_{i}" for i in range(n)]
         self.features = {f.name: f for f in task.features}
+        joint = task.sample_context if type(task).sample_context is not BatchedTask.sample_context else None
         self.samplers = [
-            ContextSampler(task.features, context_distribution, contexts, context_selector) for _ in range(B)
+            ContextSampler(task.features, context_distribution, contexts, context_selector, joint) for _ in range(B)
         ]
         self.context_distribution = context_distribution
         self.permute_agents = bool(permute_agents)

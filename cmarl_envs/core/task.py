@@ -105,6 +105,19 @@ class BatchedTask(ABC):
         """Task statistics of episode ``b`` for ``infos[agent]["episode"]``."""
         return {}
 
+    def sample_context(
+        self, rng: np.random.Generator, distribution: str, partial: dict[str, Any]
+    ) -> dict[str, Any] | None:
+        """Draw feature values jointly (e.g. categorical mixtures), or ``None`` to draw each alone.
+
+        :param rng: the episode's generator.
+        :param distribution: ``"train"`` or ``"test"``.
+        :param partial: the values already fixed (explicit contexts, pinned features).
+        :return: values for some or all features; only those ``partial`` lacks are used, and
+            features left out are drawn independently as usual.
+        """
+        return None
+
     def schedule(self, context: dict[str, Any]) -> list[dict[str, Any]] | None:
         """In-episode context phases ``[{"name", "start"}]`` (start in steps), or ``None``."""
         return None

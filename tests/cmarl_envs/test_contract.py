@@ -7,7 +7,7 @@ import json
 import gymnasium
 import numpy as np
 import pytest
-from envtools import TASK_NAMES
+from envtools import TASK_NAMES, MaskedJointSampling, MaskedSampling, has_mask, legal, legal_joint, rejects_continuous
 from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
@@ -25,13 +25,21 @@ MODES = {
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("name", TASK_NAMES)
 def test_pettingzoo_parallel_api(name, mode):
+    if mode == "continuous" and rejects_continuous(name):
+        pytest.skip(f"{name} has discrete actions only")
+    if mode == "discrete" and has_mask(name):
+        pytest.skip("parallel_api_test honours masks only inside a dict observation (the masked_obs mode)")
     parallel_api_test(cmarl_envs.make(name, max_cycles=60, **MODES[mode]), num_cycles=150)
 
 
 @pytest.mark.parametrize("continuous", [False, True])
 @pytest.mark.parametrize("name", TASK_NAMES)
 def test_pettingzoo_seed(name, continuous):
-    parallel_seed_test(lambda: cmarl_envs.make(name, max_cycles=60, continuous_actions=continuous), num_cycles=150)
+    if continuous and rejects_continuous(name):
+        pytest.skip(f"{name} has discrete actions only")
+    wrap = MaskedSampling if has_mask(name) else (lambda env: env)  # its sampler ignores masks
+    kwargs = {"continuous_actions": True} if continuous else {}
+    parallel_seed_test(lambda: wrap(cmarl_envs.make(name, max_cycles=60, **kwargs)), num_cycles=150)
 
 
 @pytest.mark.parametrize("name", TASK_NAMES)
@@ -42,8 +50,10 @@ def test_aec_conversion(name):
 @pytest.mark.parametrize("continuous", [False, True])
 @pytest.mark.parametrize("name", TASK_NAMES)
 def test_gymnasium_check_env_on_joint_view(name, continuous):
-    env = gymnasium.make(gym_id(name), continuous_actions=continuous, max_cycles=30)
-    check_env(env.unwrapped, skip_render_check=True)
+    if continuous and rejects_continuous(name):
+        pytest.skip(f"{name} has discrete actions only")
+    env = gymnasium.make(gym_id(name), max_cycles=30, **({"continuous_actions": True} if continuous else {}))
+    check_env(MaskedJointSampling(env.unwrapped) if has_mask(name) else env.unwrapped, skip_render_check=True)
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs)
     assert "context" in info and "context_id" in info
@@ -64,7 +74,9 @@ def test_infos_spaces_rewards_and_endings(name):
             assert obs[a].dtype == np.float32 and space.contains(obs[a])
             assert infos[a]["context_id"] == env.context_id
         assert env.state_space.contains(env.state())
-        obs, rew, term, trunc, infos = env.step({a: int(rng.integers(env.n_actions)) for a in env.agents})
+        obs, rew, term, trunc, infos = env.step(
+            {a: legal(infos[a]["action_mask"], int(rng.integers(env.n_actions))) for a in env.agents}
+        )
         assert len(set(rew.values())) == 1, "the team reward is the same for every agent"
         if any(term.values()) or any(trunc.values()):
             break
@@ -85,12 +97,14 @@ def test_full_episode_is_a_function_of_seed_and_actions(name):
 
     def run():
         env = cmarl_envs.make(name, max_cycles=40)
-        obs, _ = env.reset(seed=11)
+        obs, infos = env.reset(seed=11)
         trace = [np.stack(list(obs.values()))]
         for a in actions:
             if not env.agents:
                 break
-            obs, rew, *_ = env.step({n: int(a[i]) for i, n in enumerate(env.agents)})
+            obs, rew, _, _, infos = env.step(
+                {n: legal(infos[n]["action_mask"], int(a[i])) for i, n in enumerate(env.agents)}
+            )
             trace.append(np.stack(list(obs.values())))
         return np.stack(trace), env.context
 
@@ -122,6 +136,7 @@ def test_native_vector_env_matches_single_envs(name):
     )
     done = np.zeros(B, bool)
     for a in actions:
+        a = legal_joint(vobs["action_mask"], a)
         for i in range(B):
             for key in ("obs", "state", "action_mask"):
                 np.testing.assert_array_equal(vobs[key][i], sobs[i][key])

@@ -12,7 +12,7 @@ import pytest
 from envtools import TASK_NAMES
 
 import cmarl_envs
-from cmarl_envs.core.registry import TASKS, gym_id, task_module
+from cmarl_envs.core.registry import PRESETS, TASKS, gym_id, task_module
 from cmarl_envs.core.vector import BatchedJointVectorEnv
 from cmarl_envs.wrappers import JointAgentEnv
 
@@ -35,7 +35,7 @@ def test_gym_ids():
 @pytest.mark.parametrize("name", TASK_NAMES)
 def test_make_and_make_vec(name):
     mod = task_module(name)
-    assert mod.parallel_env().metadata["name"] == f"{name}_v0"
+    assert mod.parallel_env(**PRESETS.get(name, {})).metadata["name"] == f"{name}_v0"
     assert isinstance(gymnasium.make(gym_id(name)).unwrapped, JointAgentEnv)
     vec = gymnasium.make_vec(gym_id(name), num_envs=2)
     assert isinstance(vec, BatchedJointVectorEnv) and vec.num_envs == 2
@@ -49,7 +49,7 @@ def test_module_qualified_ids_work_in_a_fresh_interpreter():
         "    camel = ''.join(p.capitalize() for p in name.split('_'))\n"
         "    env = gymnasium.make(f'cmarl_envs:cmarl_envs/{camel}-v0')\n"
         "    obs, info = env.reset(seed=0)\n"
-        "    env.step(env.action_space.sample())\n"
+        "    env.step(env.action_space.sample(mask=tuple(obs['action_mask'])))\n"
         "print('ok')\n"
     )
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
