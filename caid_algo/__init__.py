@@ -1,6 +1,13 @@
 """caid_algo: CAID and the value-decomposition baselines (QMIX, VDN, QPLEX), SB3-style.
 
-The algorithms land with the algorithm issue; this package holds their place in the layout.
+>>> from caid_algo import CAID
+>>> model = CAID("cmarl_envs/Balance-v0")  # doctest: +SKIP
+>>> model.learn(1_000_000)  # doctest: +SKIP
 """
 
 __version__ = "0.1.0"
+
+from caid_algo.baselines import QMIX, QPLEX, VDN  # noqa: E402
+from caid_algo.caid import CAID  # noqa: E402
+
+__all__ = ["CAID", "QMIX", "QPLEX", "VDN", "__version__"]

@@ -1,0 +1,58 @@
+"""Env steps per second of ``learn`` for QMIX and CAID on the same task, in one run.
+
+Both use the Table 2 defaults (8 envs, batch 128 episodes, one update per 8 episodes). The
+first ``warmup`` steps fill the buffer past one batch (no timing); the timed part then runs
+``steps`` more env steps, collection and updates together.
+
+    python benchmarks/training_throughput.py --env cmarl_envs/Balance-v0 --steps 20000
+
+Prints steps/s for each, CAID's wall-time ratio to QMIX (the issue's bar: <= 1.5), and the
+implied wall time of ``CAID(env).learn(1_000_000)`` (the bar: <= 30 minutes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import torch
+
+from caid_algo import CAID, QMIX
+
+
+def measure(cls: type, env: str, warmup: int, steps: int, seed: int) -> tuple[float, float, int]:
+    """:return: timed steps/s, seconds per update, and updates done in the timed part."""
+    model = cls(env, seed=seed)
+    model.learn(warmup)
+    updates = model.n_updates
+    start = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    wall = time.perf_counter() - start
+    done = model.n_updates - updates
+    return steps / wall, wall / max(done, 1), done
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="cmarl_envs/Balance-v0")
+    parser.add_argument("--warmup", type=int, default=14_000, help="steps before timing (> 128 episodes)")
+    parser.add_argument("--steps", type=int, default=20_000, help="timed env steps")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    device = torch.cuda.get_device_name() if torch.cuda.is_available() else platform.processor() or "cpu"
+    print(f"# {args.env}, {args.steps} timed steps after {args.warmup}, torch {torch.__version__}, {device}")
+    results = {}
+    for cls in (QMIX, CAID):
+        sps, per_update, n = measure(cls, args.env, args.warmup, args.steps, args.seed)
+        results[cls.__name__] = sps
+        print(f"{cls.__name__:5s} {sps:8.0f} steps/s  ({n} updates, {per_update:.3f} s per update incl. collection)")
+    ratio = results["QMIX"] / results["CAID"]
+    print(f"CAID wall time / QMIX wall time: {ratio:.2f} (bar: <= 1.5)")
+    print(f"CAID learn(1_000_000) at this rate: {1_000_000 / results['CAID'] / 60:.1f} min (bar: <= 30)")
+
+
+if __name__ == "__main__":
+    main()

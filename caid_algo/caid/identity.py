@@ -1,0 +1,111 @@
+"""The agent identity decoder (CAID, Section 4.2, Eqs. 3-5 and 8)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def _project(mha: nn.MultiheadAttention, x: torch.Tensor, part: int) -> torch.Tensor:
+    """The query (0), key (1) or value (2) projection of ``mha``, split into heads: ``[N, L, h, dh]``."""
+    n_seq, length, d = x.shape
+    w, b = mha.in_proj_weight[part * d : (part + 1) * d], mha.in_proj_bias[part * d : (part + 1) * d]
+    return nn.functional.linear(x, w, b).reshape(n_seq, length, mha.num_heads, d // mha.num_heads)
+
+
+def _attend_one(mha: nn.MultiheadAttention, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Attention of one query position, as broadcast products rather than many tiny matmuls.
+
+    :param q: ``[N, 1, h, dh]``. :param k: ``[N, L, h, dh]``. :param v: ``[N, L, h, dh]``.
+    :return: ``mha``'s output ``[N, 1, D]``.
+    """
+    n_seq, _, h, dh = q.shape
+    att = torch.softmax((q * k).sum(-1) / math.sqrt(dh), dim=1)  # [N, L, h]
+    out = (att.unsqueeze(-1) * v).sum(dim=1)  # [N, h, dh]
+    return mha.out_proj(out.reshape(n_seq, 1, h * dh))  # [N, 1, D]
+
+
+class _CausalDecoderLayer(nn.Module):
+    """A post-norm Transformer decoder layer run one position at a time.
+
+    Under a causal mask a position's output depends only on the positions before it, so the
+    layer caches the keys and values of earlier positions (and of the memory) and computes
+    only the new position: the same values as ``nn.TransformerDecoderLayer`` with a causal
+    ``tgt_mask``, at n instead of n(n+1)/2 tokens.
+    """
+
+    def __init__(self, d_model: int, n_heads: int) -> None:
+        super().__init__()
+        self.self_attn = nn.MultiheadAttention(d_model, n_heads, batch_first=True)
+        self.cross_attn = nn.MultiheadAttention(d_model, n_heads, batch_first=True)
+        self.ff = nn.Sequential(nn.Linear(d_model, 2 * d_model), nn.ReLU(), nn.Linear(2 * d_model, d_model))
+        self.norm1, self.norm2, self.norm3 = nn.LayerNorm(d_model), nn.LayerNorm(d_model), nn.LayerNorm(d_model)
+
+    def forward(self, x: torch.Tensor, cache: dict[str, torch.Tensor], memory: torch.Tensor) -> torch.Tensor:
+        """:param x: the new position ``[N, 1, D]``. :param cache: this layer's keys and values (updated).
+        :param memory: ``[N, M, D]``. :return: the new position's output ``[N, 1, D]``.
+        """
+        if not cache:
+            cache["mem_k"], cache["mem_v"] = _project(self.cross_attn, memory, 1), _project(self.cross_attn, memory, 2)
+            cache["k"], cache["v"] = _project(self.self_attn, x, 1), _project(self.self_attn, x, 2)  # [N, 1, h, dh]
+        else:
+            cache["k"] = torch.cat([cache["k"], _project(self.self_attn, x, 1)], dim=1)  # [N, a + 1, h, dh]
+            cache["v"] = torch.cat([cache["v"], _project(self.self_attn, x, 2)], dim=1)
+        x = self.norm1(x + _attend_one(self.self_attn, _project(self.self_attn, x, 0), cache["k"], cache["v"]))
+        q = _project(self.cross_attn, x, 0)
+        x = self.norm2(x + _attend_one(self.cross_attn, q, cache["mem_k"], cache["mem_v"]))
+        return self.norm3(x + self.ff(x))
+
+
+class AgentIdentityDecoder(nn.Module):
+    """A causal Transformer decoder that assigns the n identities agent by agent.
+
+    Step ``a`` reads the tokens ``[BOS, id^1, ..., id^{a-1}]`` (each added to the encoding of
+    the agent it is decoded for) and attends to the encoder's memory; its logits over the n
+    identities are masked where an identity is taken (Eq. 4, the mask M), so the result is
+    always a permutation; the identity is drawn (Eq. 5) or taken greedily, and passed on as a
+    straight-through one-hot ``id = onehot + P - StopGrad(P)`` (Eq. 8).
+
+    :param n_agents: n (also the number of identities).
+    :param d_model: token width.
+    :param n_heads: attention heads.
+    :param n_layers: decoder layers.
+    """
+
+    def __init__(self, n_agents: int, d_model: int, n_heads: int, n_layers: int) -> None:
+        super().__init__()
+        self.n_agents = n_agents
+        self.bos = nn.Parameter(torch.randn(d_model) * 0.02)
+        self.id_embed = nn.Linear(n_agents, d_model, bias=False)
+        self.layers = nn.ModuleList(_CausalDecoderLayer(d_model, n_heads) for _ in range(n_layers))
+        self.head = nn.Linear(d_model, n_agents)
+
+    def forward(self, memory: torch.Tensor, sample: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+        """:param memory: the encoder's tokens ``[N, n + 1, D]`` (state first, then the agents).
+        :param sample: draw identities (Eq. 5); False takes the most likely free identity.
+        :return: straight-through one-hot identities ``[N, n, n]`` (agent, identity) and their
+            probabilities ``identity_probs`` ``[N, n, n]``.
+        """
+        n_seq, n = memory.shape[0], self.n_agents
+        taken = torch.zeros(n_seq, n, dtype=torch.bool, device=memory.device)
+        caches: list[dict[str, torch.Tensor]] = [{} for _ in self.layers]
+        previous = self.bos.expand(n_seq, -1)  # [N, D]: BOS, then the embedding of the last identity
+        identities, probs = [], []
+        for a in range(n):
+            h = (previous + memory[:, 1 + a]).unsqueeze(1)  # [N, 1, D]
+            for layer, cache in zip(self.layers, caches):
+                h = layer(h, cache, memory)
+            # Eqs. 3-4: softmax over the identities still free
+            p = torch.softmax(self.head(h[:, 0]).masked_fill(taken, -torch.inf), dim=-1)  # [N, n]
+            # Eq. 5: draw (or take greedily) an identity
+            idx = torch.multinomial(p.detach(), 1) if sample else p.detach().argmax(-1, keepdim=True)  # [N, 1]
+            hard = torch.zeros_like(p).scatter_(-1, idx, 1.0)  # [N, n]
+            # Eq. 8: straight-through one-hot
+            identity = hard + p - p.detach()
+            taken = taken | hard.bool()
+            identities.append(identity)
+            probs.append(p)
+            previous = self.id_embed(identity)
+        return torch.stack(identities, dim=1), torch.stack(probs, dim=1)  # [N, n, n] each

@@ -1,0 +1,163 @@
+"""The SB3-shaped API: learn on a physics task, predict, save/load, callbacks, helpful errors."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from coordination_game import CoordinationGame
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+
+import cmarl_envs
+from caid_algo import CAID, QMIX, QPLEX, VDN
+
+MODELS = [QMIX, VDN, QPLEX, CAID]
+SMALL = {"n_envs": 2, "batch_size": 2, "buffer_size": 8, "target_update_interval": 2}
+
+
+@pytest.mark.parametrize("cls", MODELS)
+def test_short_learn_on_balance(cls):
+    model = cls("cmarl_envs/Balance-v0", seed=0, **SMALL)
+    model.learn(400, log_interval=2)
+    assert model.num_timesteps == 400
+    assert model.n_updates >= 1 and model.n_episodes >= 2
+    values = model.logger.name_to_value
+    assert np.isfinite(values["train/loss"]) or "rollout/ep_rew_mean" in values
+    obs, _ = gym.make("cmarl_envs/Balance-v0").reset(seed=3)
+    actions, state = model.predict(obs, deterministic=True)
+    assert actions.shape == (4,) and state[0].shape == (1, 4, 64)
+    result = model.evaluate(2)
+    assert np.isfinite(result["return_mean"]) and "fell_mean" in result
+    assert model.runner is not None  # evaluated on a fresh copy: the training episodes go on
+    on_parallel = model.evaluate(1, env=cmarl_envs.make("balance"), seed=0)
+    assert np.isfinite(on_parallel["return_mean"])
+
+
+@pytest.mark.parametrize("cls", MODELS)
+def test_save_load_round_trip(cls, tmp_path):
+    model = cls(lambda: CoordinationGame(), seed=1, **SMALL)
+    model.learn(60)
+    model.save(tmp_path / "model")
+    loaded = cls.load(tmp_path / "model.zip")
+    venv = gym.vector.SyncVectorEnv([lambda: cmarl_envs.wrappers.JointAgentEnv(CoordinationGame())] * 3)
+    obs, _ = venv.reset(seed=5)
+    a1, s1 = model.predict(obs, deterministic=True)
+    a2, s2 = loaded.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a1, a2)
+    np.testing.assert_array_equal(s1[0], s2[0])
+    assert loaded.num_timesteps == model.num_timesteps and loaded.n_updates == model.n_updates
+    for k, v in model.online.state_dict().items():
+        torch.testing.assert_close(loaded.online.state_dict()[k], v)
+    # recurrent state carries over and episode_start resets it
+    b1, _ = model.predict(obs, state=s1, episode_start=np.ones(3, bool), deterministic=True)
+    np.testing.assert_array_equal(a1, b1)
+    with pytest.raises(ValueError, match="no env"):
+        loaded.learn(10)
+    resumed = cls.load(tmp_path / "model.zip", env=lambda: CoordinationGame())
+    resumed.learn(20, reset_num_timesteps=False)
+    assert resumed.num_timesteps == model.num_timesteps + 20
+    other = QMIX if cls is not QMIX else VDN
+    with pytest.raises(ValueError, match="use"):
+        other.load(tmp_path / "model.zip")
+
+
+def test_replay_buffer_round_trip(tmp_path):
+    model = QMIX(lambda: CoordinationGame(), seed=0, **SMALL)
+    model.learn(40)
+    model.save_replay_buffer(tmp_path / "buf.pkl")
+    other = QMIX(lambda: CoordinationGame(), seed=0, **SMALL)
+    other.load_replay_buffer(tmp_path / "buf.pkl")
+    assert len(other.replay_buffer) == len(model.replay_buffer)
+    np.testing.assert_array_equal(other.replay_buffer.sample(2).obs, model.replay_buffer.sample(2).obs)
+
+
+class StopAfter(BaseCallback):
+    def __init__(self, n):
+        super().__init__()
+        self.n, self.started = n, False
+
+    def _on_training_start(self):
+        self.started = True
+
+    def _on_step(self):
+        return self.n_calls < self.n
+
+
+def test_callbacks(tmp_path):
+    stop = StopAfter(7)
+    ckpt = CheckpointCallback(save_freq=5, save_path=str(tmp_path), name_prefix="m", save_replay_buffer=True)
+    model = VDN(lambda: CoordinationGame(), seed=0, **SMALL)
+    model.learn(1000, callback=CallbackList([ckpt, stop]))
+    assert stop.started and stop.n_calls == 7 and model.num_timesteps == 14  # stopped by returning False
+    assert (tmp_path / "m_10_steps.zip").exists() and (tmp_path / "m_replay_buffer_10_steps.pkl").exists()
+    VDN.load(tmp_path / "m_10_steps.zip")
+    model.learn(10, progress_bar=False, callback=lambda _locals, _globals: True)
+
+
+def test_same_seed_same_training():
+    runs = []
+    for _ in range(2):
+        model = CAID(lambda: CoordinationGame(), seed=3, **SMALL)
+        model.learn(60)
+        runs.append([p.detach().clone() for p in model.online.parameters()])
+    for a, b in zip(*runs):
+        torch.testing.assert_close(a, b)
+
+
+def test_helpful_errors():
+    with pytest.raises(ValueError, match="discrete actions"):
+        QMIX(cmarl_envs.make("balance", continuous_actions=True), n_envs=1)
+    with pytest.raises(ValueError, match="n_envs=1"):
+        QMIX(CoordinationGame(), n_envs=4)
+    with pytest.raises(ValueError, match="Dict\\(obs, state, action_mask\\)"):
+        QMIX(gym.vector.SyncVectorEnv([lambda: gym.make("CartPole-v1")]))
+    with pytest.raises(ValueError, match="valid: \\['qmix', 'qplex', 'vdn'\\]"):
+        CAID(lambda: CoordinationGame(), mixer="qtran")
+    with pytest.raises(ValueError, match="td_lambda must be in"):
+        QMIX(lambda: CoordinationGame(), td_lambda=1.5)
+    with pytest.raises(ValueError, match="exceeds buffer_size"):
+        QMIX(lambda: CoordinationGame(), batch_size=64, buffer_size=32)
+    with pytest.raises(ValueError, match="identities"):
+        CAID(lambda: CoordinationGame(), identities="learned")
+    model = QMIX(lambda: CoordinationGame(nan_reward=True), seed=0, **SMALL)
+    with pytest.raises(FloatingPointError, match="non-finite TD loss"):
+        model.learn(100)
+
+
+@pytest.mark.parametrize("identities", ["greedy", "index", "random", "none"])
+@pytest.mark.parametrize("contextual_state", [True, False])
+def test_caid_variants_train(identities, contextual_state):
+    model = CAID(lambda: CoordinationGame(), identities=identities, contextual_state=contextual_state, seed=0, **SMALL)
+    model.learn(30)
+    assert model.n_updates >= 1
+    assert ("decoder" in model.online) == (identities == "greedy")
+    assert ("regulator" in model.online) == (identities != "none")
+
+
+@pytest.mark.parametrize("mixer", ["vdn", "qplex"])
+def test_caid_on_other_mixers(mixer):
+    model = CAID(lambda: CoordinationGame(), mixer=mixer, seed=0, **SMALL)
+    model.learn(30)
+    assert model.n_updates >= 1
+
+
+@pytest.mark.filterwarnings("ignore:rich is experimental")
+def test_logger_records_env_metrics_and_progress_bar(tmp_path):
+    from stable_baselines3.common.logger import configure
+
+    model = QMIX(lambda: CoordinationGame(), seed=0, **SMALL)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(120, log_interval=10, progress_bar=True)
+    header, *rows = (tmp_path / "progress.csv").read_text().strip().splitlines()
+    keys = header.split(",")
+    for key in ("rollout/ep_rew_mean", "rollout/success_mean", "rollout/exploration_rate", "train/loss", "time/fps"):
+        assert key in keys
+    assert len(rows) >= 1
+
+
+def test_mismatched_env_is_refused(tmp_path):
+    model = QMIX(lambda: CoordinationGame(), seed=0, **SMALL)
+    model.save(tmp_path / "m.zip")
+    with pytest.raises(ValueError, match="do not match"):
+        QMIX.load(tmp_path / "m.zip", env="cmarl_envs/Balance-v0")
+    with pytest.raises(ValueError, match="do not match"):
+        model.evaluate(1, env=cmarl_envs.make("balance"))

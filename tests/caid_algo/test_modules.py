@@ -1,0 +1,112 @@
+"""CAID's modules and the mixers: permutations, straight-through gradients, IGM, monotonicity."""
+
+import pytest
+import torch
+from coordination_game import CoordinationGame
+
+from caid_algo import CAID
+from caid_algo.caid import ActionRegulator, AgentIdentityDecoder, ContextualStateEncoder
+from caid_algo.mixers import QMixer, QPLEXMixer, VDNMixer
+
+
+@pytest.mark.parametrize("sample", [True, False])
+def test_identities_are_a_permutation(sample):
+    torch.manual_seed(0)
+    n = 5
+    enc, dec = ContextualStateEncoder(7, 3, 16, 2, 1), AgentIdentityDecoder(n, 16, 2, 1)
+    memory, context_hat = enc(torch.randn(64, 7), torch.randn(64, n, 3))
+    assert memory.shape == (64, n + 1, 16) and context_hat.shape == (64, 16)
+    ids, probs = dec(memory, sample=sample)
+    hard = ids.detach().round()
+    torch.testing.assert_close(ids.detach(), hard)  # forward value is exactly one-hot
+    assert (hard.sum(-1) == 1).all() and (hard.sum(-2) == 1).all()  # one identity per agent, each used once
+    assert (probs[hard.bool()] > 0).all()  # never a masked identity
+    torch.testing.assert_close(probs.sum(-1), torch.ones(64, n))
+
+
+def test_sampling_varies_and_greedy_is_fixed():
+    torch.manual_seed(0)
+    enc, dec = ContextualStateEncoder(4, 3, 16, 2, 1), AgentIdentityDecoder(4, 16, 2, 1)
+    memory, _ = enc(torch.randn(1, 4).expand(200, 4), torch.randn(1, 4, 3).expand(200, 4, 3))
+    sampled = dec(memory, sample=True)[0].argmax(-1)
+    greedy = dec(memory, sample=False)[0].argmax(-1)
+    assert len({tuple(r) for r in sampled.tolist()}) > 1
+    assert len({tuple(r) for r in greedy.tolist()}) == 1
+
+
+def test_straight_through_gradients_reach_the_decoder_from_the_td_loss():
+    torch.manual_seed(0)
+    model = CAID(lambda: CoordinationGame(), n_envs=2, batch_size=4, buffer_size=16, seed=0)
+    model.learn(40)  # 8 episodes of 5 steps fill the buffer
+    assert len(model.replay_buffer) >= 4
+    model.train()
+    decoder = model.online["decoder"]
+    grads = [p.grad for p in decoder.parameters()]
+    assert all(g is not None for g in grads)
+    assert decoder.head.weight.grad.abs().sum() > 0  # the identity logits learn from the TD loss (Eq. 8)
+    assert decoder.bos.grad.abs().sum() > 0
+
+
+def test_regulator_keeps_every_greedy_action():
+    torch.manual_seed(0)
+    reg = ActionRegulator(4)
+    with torch.no_grad():
+        reg.w.weight.normal_(0, 3)  # negative raw weights too: |w| keeps the sign
+    qs = torch.randn(32, 4, 9)
+    ids = torch.nn.functional.one_hot(torch.stack([torch.randperm(4) for _ in range(32)]), 4).float()
+    out = reg(qs, ids)
+    assert out.shape == qs.shape
+    assert torch.equal(out.argmax(-1), qs.argmax(-1))
+
+
+def test_qmix_is_monotonic_in_each_agent_q():
+    torch.manual_seed(0)
+    mixer = QMixer(n_agents=3, state_dim=6)
+    qs = torch.randn(8, 5, 3, requires_grad=True)
+    q_tot = mixer(qs, torch.randn(8, 5, 6))
+    assert q_tot.shape == (8, 5, 1)
+    (grad,) = torch.autograd.grad(q_tot.sum(), qs)
+    assert (grad >= 0).all() and (grad > 0).any()
+    bigger = qs.detach().clone()
+    bigger[..., 1] += 1.0
+    state = torch.randn(8, 5, 6)
+    assert (mixer(bigger, state) >= mixer(qs.detach(), state)).all()
+
+
+def test_vdn_sums():
+    qs = torch.randn(2, 3, 4)
+    torch.testing.assert_close(VDNMixer(4, 5)(qs, torch.zeros(2, 3, 5)), qs.sum(-1, keepdim=True))
+
+
+def test_qplex_advantage_vanishes_at_the_greedy_action():
+    torch.manual_seed(0)
+    mixer = QPLEXMixer(n_agents=3, state_dim=6, n_actions=4)
+    qs, state = torch.randn(2, 5, 3), torch.randn(2, 5, 6)
+    actions = torch.nn.functional.one_hot(torch.randint(0, 4, (2, 5, 3)), 4).float()
+    value = mixer(qs, state)
+    torch.testing.assert_close(mixer(qs, state, actions_onehot=actions, max_qs=qs), value)  # at the max: A = 0
+    below = mixer(qs, state, actions_onehot=actions, max_qs=qs + 1.0)
+    assert below.shape == (2, 5, 1) and not torch.allclose(below, value)
+    with pytest.raises(ValueError, match="max_qs"):
+        mixer(qs, state, actions_onehot=actions)
+
+
+def test_cached_decoder_layer_equals_a_causal_transformer_decoder_layer():
+    from caid_algo.caid.identity import _CausalDecoderLayer
+
+    torch.manual_seed(0)
+    d, heads, n = 16, 4, 5
+    ours = _CausalDecoderLayer(d, heads)
+    ref = torch.nn.TransformerDecoderLayer(d, heads, 2 * d, dropout=0.0, batch_first=True)
+    ref.self_attn.load_state_dict(ours.self_attn.state_dict())
+    ref.multihead_attn.load_state_dict(ours.cross_attn.state_dict())
+    ref.linear1.load_state_dict(ours.ff[0].state_dict())
+    ref.linear2.load_state_dict(ours.ff[2].state_dict())
+    for i in (1, 2, 3):
+        getattr(ref, f"norm{i}").load_state_dict(getattr(ours, f"norm{i}").state_dict())
+    tgt, memory = torch.randn(3, n, d), torch.randn(3, 4, d)
+    causal = torch.nn.Transformer.generate_square_subsequent_mask(n)
+    expected = ref(tgt, memory, tgt_mask=causal)
+    cache: dict[str, torch.Tensor] = {}
+    got = torch.cat([ours(tgt[:, a : a + 1], cache, memory) for a in range(n)], dim=1)
+    torch.testing.assert_close(got, expected, atol=1e-5, rtol=1e-5)
