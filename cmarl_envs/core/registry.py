@@ -26,13 +26,30 @@ TASKS: MappingProxyType[str, str] = MappingProxyType(
             for race in ("terran", "protoss", "zerg")
             for size in ("5_vs_5", "5_vs_6", "10_vs_10", "10_vs_11")
         },
+        "traffic_grid3x4": "cmarl_envs.traffic.grid_v0",
+        "traffic_grid4x4": "cmarl_envs.traffic.grid_v0",
     }
 )
 
 #: constructor arguments a name stands for, where one module holds several presets.
 PRESETS: MappingProxyType[str, dict[str, Any]] = MappingProxyType(
-    {name: {"scenario": name} for name, module in TASKS.items() if module.startswith("cmarl_envs.skirmish.")}
+    {
+        **{name: {"scenario": name} for name, module in TASKS.items() if module.startswith("cmarl_envs.skirmish.")},
+        "traffic_grid3x4": {"rows": 3, "cols": 4},
+        "traffic_grid4x4": {"rows": 4, "cols": 4},
+    }
 )
+
+#: families whose batched task steps B > 1 episodes in one process (libsumo cannot).
+NATIVE_VECTOR_FAMILIES = frozenset({"physics", "skirmish"})
+
+
+def family(name: str) -> str:
+    """The family of task ``name`` (``"physics"``, ``"skirmish"``, ``"traffic"``)."""
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; available: {list_envs()}")
+    return TASKS[name].split(".")[1]
+
 
 NAMESPACE = "cmarl_envs"
 
@@ -99,7 +116,7 @@ def register_gymnasium_ids() -> None:
         gymnasium.register(
             id=env_id,
             entry_point=make_joint,
-            vector_entry_point=make_vector,
+            vector_entry_point=make_vector if family(name) in NATIVE_VECTOR_FAMILIES else None,
             kwargs={"name": name},
             disable_env_checker=False,
         )

@@ -122,7 +122,10 @@ class JointAgentEnv(gym.Env):
     def _context_info(self) -> dict[str, Any]:
         if not hasattr(self.env, "context"):
             return {}
-        return {"context": self.env.context, "context_id": self.env.context_id}
+        info = {"context": self.env.context}
+        if hasattr(self.env, "context_id"):
+            info["context_id"] = self.env.context_id
+        return info
 
     def render(self) -> Any:
         """The parallel env's frame."""

@@ -12,7 +12,7 @@ from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
 import cmarl_envs
-from cmarl_envs.core.registry import gym_id, task_module
+from cmarl_envs.core.registry import NATIVE_VECTOR_FAMILIES, family, gym_id, task_module
 from cmarl_envs.core.vector import BatchedJointVectorEnv
 
 MODES = {
@@ -125,6 +125,8 @@ def test_rgb_array_frame(name):
 
 @pytest.mark.parametrize("name", TASK_NAMES)
 def test_native_vector_env_matches_single_envs(name):
+    if family(name) not in NATIVE_VECTOR_FAMILIES:
+        pytest.skip(f"{name}: no native vector env (one simulation per process)")
     B, steps, seed = 3, 12, 5
     vec = gymnasium.make_vec(gym_id(name), num_envs=B, max_cycles=5)
     assert isinstance(vec, BatchedJointVectorEnv)

@@ -12,7 +12,7 @@ import pytest
 from envtools import TASK_NAMES
 
 import cmarl_envs
-from cmarl_envs.core.registry import PRESETS, TASKS, gym_id, task_module
+from cmarl_envs.core.registry import NATIVE_VECTOR_FAMILIES, PRESETS, TASKS, family, gym_id, task_module
 from cmarl_envs.core.vector import BatchedJointVectorEnv
 from cmarl_envs.wrappers import JointAgentEnv
 
@@ -37,6 +37,8 @@ def test_make_and_make_vec(name):
     mod = task_module(name)
     assert mod.parallel_env(**PRESETS.get(name, {})).metadata["name"] == f"{name}_v0"
     assert isinstance(gymnasium.make(gym_id(name)).unwrapped, JointAgentEnv)
+    if family(name) not in NATIVE_VECTOR_FAMILIES:
+        return
     vec = gymnasium.make_vec(gym_id(name), num_envs=2)
     assert isinstance(vec, BatchedJointVectorEnv) and vec.num_envs == 2
 
