@@ -93,6 +93,11 @@ def test_infos_spaces_rewards_and_endings(name):
 
 @pytest.mark.parametrize("name", TASK_NAMES)
 def test_full_episode_is_a_function_of_seed_and_actions(name):
+    if family(name) == "traffic":
+        pytest.skip(
+            "draws actions from range(5) but traffic has Discrete(2) (the next green phase); "
+            "tests/cmarl_envs/traffic checks the same property with its own actions"
+        )
     actions = np.random.default_rng(1).integers(0, 5, size=(40, 16))
 
     def run():

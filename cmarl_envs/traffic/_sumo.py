@@ -1,0 +1,222 @@
+"""The one place that talks to SUMO: libsumo in-process, or TraCI to a private ``sumo``.
+
+libsumo holds **one** simulation per process, and a second ``libsumo.start`` silently
+replaces the first. :func:`open_simulation` therefore hands the in-process libsumo slot
+to one live env at a time and gives every further env a :class:`TraciSimulation`: the
+same SUMO build in a ``sumo`` subprocess of its own, driven over TraCI (slower per call,
+identical results for the same ``--seed``). Closing a simulation (or garbage-collecting
+its owner) frees the slot or ends the subprocess.
+
+Backends, chosen by the env's ``backend`` argument:
+
+* ``"auto"`` (default): libsumo if the slot is free, else TraCI;
+* ``"libsumo"``: libsumo, or a ``RuntimeError`` if another live env holds it;
+* ``"traci"``: always a private ``sumo`` subprocess.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import itertools
+import os
+import subprocess
+import weakref
+from collections.abc import Sequence
+from typing import Any
+
+import libsumo
+import numpy as np
+import sumo
+import traci
+from numpy.typing import NDArray
+
+BACKENDS = ("auto", "libsumo", "traci")
+#: command-line options every simulation gets (quiet; no teleports; tripinfo aggregates).
+BASE_OPTIONS = (
+    "--no-step-log",
+    "true",
+    "--no-warnings",
+    "true",
+    "--duration-log.disable",
+    "true",
+    "--time-to-teleport",
+    "-1",
+    "--tripinfo-output",
+    os.devnull,
+)
+_LANE_VARS = (traci.constants.LAST_STEP_VEHICLE_NUMBER, traci.constants.LAST_STEP_VEHICLE_HALTING_NUMBER)
+_labels = itertools.count()
+_libsumo_owner: list[Any] = [None, 0]  # [the live LibsumoSimulation or None, its process id]
+
+
+def sumo_binary() -> str:
+    """Path of the ``sumo`` executable of the ``eclipse-sumo`` wheel."""
+    return os.path.join(sumo.SUMO_HOME, "bin", "sumo")
+
+
+def netgenerate_binary() -> str:
+    """Path of the ``netgenerate`` executable of the ``eclipse-sumo`` wheel."""
+    return os.path.join(sumo.SUMO_HOME, "bin", "netgenerate")
+
+
+def libsumo_in_use() -> bool:
+    """Whether a live env of this process holds the libsumo slot.
+
+    A forked child (a vector-env worker) inherits the parent's record but not its use: the
+    slot counts as held only in the process that took it.
+    """
+    return _libsumo_owner[0] is not None and _libsumo_owner[1] == os.getpid()
+
+
+class Simulation:
+    """A SUMO simulation on a fixed set of lanes; subclasses bind the API module.
+
+    :param lanes: the lanes whose counts :meth:`lane_counts` returns, in that order.
+    """
+
+    backend = ""
+
+    def __init__(self, lanes: Sequence[str]) -> None:
+        self.lanes = list(lanes)
+        self.api: Any = None
+        self.started = False
+
+    def load(self, options: Sequence[str]) -> None:
+        """(Re)start the simulation at time 0 with ``options`` (net, routes, seed, ...)."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """End the simulation and release its slot or process."""
+        raise NotImplementedError
+
+    @property
+    def time(self) -> float:
+        """Simulated time, in seconds."""
+        return float(self.api.simulation.getTime())
+
+    def run_until(self, t: float) -> None:
+        """Advance to simulated time ``t``."""
+        self.api.simulationStep(float(t))  # a float: TraCI reads a large int as milliseconds
+
+    def set_states(self, tls_ids: Sequence[str], states: Sequence[str]) -> None:
+        """Hold signals ``tls_ids`` in the given link states until set again."""
+        set_state = self.api.trafficlight.setRedYellowGreenState
+        for tls, state in zip(tls_ids, states):
+            set_state(tls, state)
+
+    def add_vehicles(self, ids: Sequence[str], routes: Sequence[str], departs: Sequence[float]) -> None:
+        """Schedule vehicles on predefined routes (departure times may lie in the future)."""
+        add = self.api.vehicle.add
+        for vid, route, depart in zip(ids, routes, departs):
+            add(vid, route, depart=f"{depart:.2f}", departLane="best", departSpeed="max")
+
+    def lane_counts(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Vehicles and halting vehicles (speed < 0.1 m/s) on each lane, last step."""
+        lane = self.api.lane
+        veh = np.fromiter((lane.getLastStepVehicleNumber(x) for x in self.lanes), float, len(self.lanes))
+        halt = np.fromiter((lane.getLastStepHaltingNumber(x) for x in self.lanes), float, len(self.lanes))
+        return veh, halt
+
+    def trip_stats(self) -> dict[str, float]:
+        """SUMO's tripinfo aggregates over arrived vehicles: count, mean duration and time loss."""
+        get = self.api.simulation.getParameter
+        return {k: float(get("", f"device.tripinfo.{k}")) for k in ("count", "duration", "timeLoss")}
+
+    def running_departures(self) -> NDArray[np.float64]:
+        """Departure times of the vehicles now in the network."""
+        vehicle = self.api.vehicle
+        return np.array([vehicle.getDeparture(v) for v in vehicle.getIDList()], float)
+
+    def pending_count(self) -> int:
+        """Vehicles due to depart that SUMO could not insert yet (the insertion backlog)."""
+        return len(self.api.simulation.getPendingVehicles())
+
+
+class LibsumoSimulation(Simulation):
+    """The process's single in-process libsumo simulation."""
+
+    backend = "libsumo"
+
+    def __init__(self, lanes: Sequence[str]) -> None:
+        if libsumo_in_use():
+            raise RuntimeError(
+                "libsumo runs one simulation per process and another live traffic env holds it: "
+                "close that env first, or build this one with backend='auto' or 'traci' "
+                "(a private sumo subprocess), or run it in another process (gymnasium AsyncVectorEnv)"
+            )
+        super().__init__(lanes)
+        self.api = libsumo
+        _libsumo_owner[:] = [self, os.getpid()]
+
+    def load(self, options: Sequence[str]) -> None:
+        if self.started:
+            libsumo.load(list(options))
+        else:
+            libsumo.start([sumo_binary(), *options])
+            self.started = True
+
+    def close(self) -> None:
+        if _libsumo_owner[0] is self and _libsumo_owner[1] == os.getpid():
+            if self.started:
+                libsumo.close()
+            _libsumo_owner[:] = [None, 0]
+        self.started = False
+
+
+class TraciSimulation(Simulation):
+    """A private ``sumo`` subprocess driven over TraCI; lane counts come by subscription."""
+
+    backend = "traci"
+
+    def __init__(self, lanes: Sequence[str]) -> None:
+        super().__init__(lanes)
+        self.label = f"cmarl_traffic_{os.getpid()}_{next(_labels)}"
+
+    def load(self, options: Sequence[str]) -> None:
+        if self.started:
+            self.api.load(list(options))
+        else:
+            port = traci.getFreeSocketPort()
+            cmd = [sumo_binary(), *options, "--remote-port", str(port)]
+            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            try:  # traci.start would poll the port once a second; sumo is up in ~0.1 s
+                with contextlib.redirect_stdout(io.StringIO()):  # traci prints every retry
+                    self.api = traci.connect(
+                        port, numRetries=400, proc=proc, waitBetweenRetries=0.025, label=self.label
+                    )
+            except BaseException:
+                proc.kill()
+                proc.wait()
+                raise
+            self.started = True
+        for lane in self.lanes:  # subscriptions do not survive a load
+            self.api.lane.subscribe(lane, _LANE_VARS)
+
+    def lane_counts(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        results = self.api.lane.getAllSubscriptionResults()
+        veh = np.array([results[x][_LANE_VARS[0]] for x in self.lanes], float)
+        halt = np.array([results[x][_LANE_VARS[1]] for x in self.lanes], float)
+        return veh, halt
+
+    def close(self) -> None:
+        if self.started:
+            try:
+                self.api.close()
+            except traci.exceptions.FatalTraCIError:
+                pass  # the subprocess already ended
+            self.started = False
+
+
+def open_simulation(backend: str, lanes: Sequence[str]) -> Simulation:
+    """A new simulation on ``backend`` (see the module docstring for the rules)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r}: expected one of {BACKENDS}")
+    if backend == "libsumo" or (backend == "auto" and not libsumo_in_use()):
+        return LibsumoSimulation(lanes)
+    return TraciSimulation(lanes)
+
+
+def release_on_collect(owner: object, sim: Simulation) -> weakref.finalize:
+    """Close ``sim`` when ``owner`` is garbage-collected (an env dropped without ``close``)."""
+    return weakref.finalize(owner, sim.close)
