@@ -6,7 +6,8 @@ first ``warmup`` steps fill the buffer past one batch (no timing); the timed par
 
     python benchmarks/training_throughput.py --env cmarl_envs/Balance-v0 --steps 20000
 
-Prints steps/s for each, CAID's wall-time ratio to QMIX (the issue's bar: <= 1.5), and the
+Prints steps/s for each, the time of one bare update (``train()`` alone, best of 3), CAID's
+wall-time ratio to QMIX (the issue's bar: <= 1.5), and the
 implied wall time of ``CAID(env).learn(1_000_000)`` (the bar: <= 30 minutes).
 """
 
@@ -21,8 +22,10 @@ import torch
 from caid_algo import CAID, QMIX
 
 
-def measure(cls: type, env: str, warmup: int, steps: int, seed: int) -> tuple[float, float, int]:
-    """:return: timed steps/s, seconds per update, and updates done in the timed part."""
+def measure(cls: type, env: str, warmup: int, steps: int, seed: int) -> tuple[float, float, int, float]:
+    """:return: timed steps/s, seconds per update (collection included), updates done in the timed
+    part, and the fastest of 3 bare updates (``train()`` alone on the filled buffer, less sensitive
+    to other load on the machine)."""
     model = cls(env, seed=seed)
     model.learn(warmup)
     updates = model.n_updates
@@ -30,7 +33,12 @@ def measure(cls: type, env: str, warmup: int, steps: int, seed: int) -> tuple[fl
     model.learn(steps, reset_num_timesteps=False)
     wall = time.perf_counter() - start
     done = model.n_updates - updates
-    return steps / wall, wall / max(done, 1), done
+    bare = []
+    for _ in range(3):
+        t = time.perf_counter()
+        model.train()
+        bare.append(time.perf_counter() - t)
+    return steps / wall, wall / max(done, 1), done, min(bare)
 
 
 def main() -> None:
@@ -44,13 +52,14 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     device = torch.cuda.get_device_name() if torch.cuda.is_available() else platform.processor() or "cpu"
     print(f"# {args.env}, {args.steps} timed steps after {args.warmup}, torch {torch.__version__}, {device}")
-    results = {}
+    results, bare = {}, {}
     for cls in (QMIX, CAID):
-        sps, per_update, n = measure(cls, args.env, args.warmup, args.steps, args.seed)
+        sps, per_update, n, bare[cls.__name__] = measure(cls, args.env, args.warmup, args.steps, args.seed)
         results[cls.__name__] = sps
-        print(f"{cls.__name__:5s} {sps:8.0f} steps/s  ({n} updates, {per_update:.3f} s per update incl. collection)")
+        print(f"{cls.__name__:5s} {sps:8.0f} steps/s  ({n} updates, {per_update:.3f} s per update incl. collection, "
+              f"{bare[cls.__name__]:.3f} s per bare update)")  # fmt: skip
     ratio = results["QMIX"] / results["CAID"]
-    print(f"CAID wall time / QMIX wall time: {ratio:.2f} (bar: <= 1.5)")
+    print(f"CAID wall time / QMIX wall time: {ratio:.2f} (bar: <= 1.5); bare update: {bare['CAID'] / bare['QMIX']:.2f}")
     print(f"CAID learn(1_000_000) at this rate: {1_000_000 / results['CAID'] / 60:.1f} min (bar: <= 30)")
 
 

@@ -85,4 +85,6 @@ class CAID(ValueDecomposition):
     def _regulate(
         self, qs: torch.Tensor, batch: EpisodeBatch, modules: nn.ModuleDict
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        return caid_regulate(qs, batch, modules, self.identities, self.contextual_state)
+        # the online pass feeds Q_tot of the actions taken (steps t), the target pass the bootstrap (steps t + 1)
+        steps = "next" if modules is self.target else "current"
+        return caid_regulate(qs, batch, modules, self.identities, self.contextual_state, steps)

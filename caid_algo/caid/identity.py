@@ -9,22 +9,39 @@ from torch import nn
 
 
 def _project(mha: nn.MultiheadAttention, x: torch.Tensor, part: int) -> torch.Tensor:
-    """The query (0), key (1) or value (2) projection of ``mha``, split into heads: ``[N, L, h, dh]``."""
-    n_seq, length, d = x.shape
+    """The query (0), key (1) or value (2) projection of ``mha``: ``[N, L, D]``."""
+    d = x.shape[-1]
     w, b = mha.in_proj_weight[part * d : (part + 1) * d], mha.in_proj_bias[part * d : (part + 1) * d]
-    return nn.functional.linear(x, w, b).reshape(n_seq, length, mha.num_heads, d // mha.num_heads)
+    return nn.functional.linear(x, w, b)
+
+
+def _project_kv(mha: nn.MultiheadAttention, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The key and value projections of ``mha`` in one product: two ``[N, L, D]``."""
+    d = x.shape[-1]
+    kv = nn.functional.linear(x, mha.in_proj_weight[d:], mha.in_proj_bias[d:])  # [N, L, 2D]
+    return kv[..., :d], kv[..., d:]
+
+
+def _head_sum(d_model: int, n_heads: int, device: torch.device) -> torch.Tensor:
+    """The 0/1 matrix ``[D, h]`` that sums a width-D vector over each head's ``dh`` channels."""
+    dh = d_model // n_heads
+    return (torch.arange(d_model, device=device).unsqueeze(1) // dh == torch.arange(n_heads, device=device)).float()
 
 
 def _attend_one(mha: nn.MultiheadAttention, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """Attention of one query position, as broadcast products rather than many tiny matmuls.
 
-    :param q: ``[N, 1, h, dh]``. :param k: ``[N, L, h, dh]``. :param v: ``[N, L, h, dh]``.
+    The per-head dot products are one ``[N L, D] @ [D, h]`` product with the head-sum matrix
+    (faster on CPU than a reduction over ``dh`` or batched ``[1, dh] @ [dh, L]`` matmuls).
+
+    :param q: ``[N, 1, D]``. :param k: ``[N, L, D]``. :param v: ``[N, L, D]``.
     :return: ``mha``'s output ``[N, 1, D]``.
     """
-    n_seq, _, h, dh = q.shape
-    att = torch.softmax((q * k).sum(-1) / math.sqrt(dh), dim=1)  # [N, L, h]
-    out = (att.unsqueeze(-1) * v).sum(dim=1)  # [N, h, dh]
-    return mha.out_proj(out.reshape(n_seq, 1, h * dh))  # [N, 1, D]
+    d = q.shape[-1]
+    g = _head_sum(d, mha.num_heads, q.device)  # [D, h]
+    att = torch.softmax((q * k) @ (g / math.sqrt(d // mha.num_heads)), dim=1)  # [N, L, h]
+    out = ((att @ g.T) * v).sum(dim=1, keepdim=True)  # [N, 1, D]
+    return mha.out_proj(out)  # [N, 1, D]
 
 
 class _CausalDecoderLayer(nn.Module):
@@ -47,13 +64,18 @@ class _CausalDecoderLayer(nn.Module):
         """:param x: the new position ``[N, 1, D]``. :param cache: this layer's keys and values (updated).
         :param memory: ``[N, M, D]``. :return: the new position's output ``[N, 1, D]``.
         """
+        k, v = _project_kv(self.self_attn, x)  # [N, 1, D] each
         if not cache:
-            cache["mem_k"], cache["mem_v"] = _project(self.cross_attn, memory, 1), _project(self.cross_attn, memory, 2)
-            cache["k"], cache["v"] = _project(self.self_attn, x, 1), _project(self.self_attn, x, 2)  # [N, 1, h, dh]
+            cache["mem_k"], cache["mem_v"] = _project_kv(self.cross_attn, memory)  # [N, M, D]
+            cache["k"], cache["v"] = k, v
         else:
-            cache["k"] = torch.cat([cache["k"], _project(self.self_attn, x, 1)], dim=1)  # [N, a + 1, h, dh]
-            cache["v"] = torch.cat([cache["v"], _project(self.self_attn, x, 2)], dim=1)
-        x = self.norm1(x + _attend_one(self.self_attn, _project(self.self_attn, x, 0), cache["k"], cache["v"]))
+            cache["k"] = torch.cat([cache["k"], k], dim=1)  # [N, a + 1, D]
+            cache["v"] = torch.cat([cache["v"], v], dim=1)
+        if cache["k"].shape[1] == 1:  # one position: the softmax is exactly 1, the output exactly its value
+            att_out = self.self_attn.out_proj(cache["v"])
+        else:
+            att_out = _attend_one(self.self_attn, _project(self.self_attn, x, 0), cache["k"], cache["v"])
+        x = self.norm1(x + att_out)
         q = _project(self.cross_attn, x, 0)
         x = self.norm2(x + _attend_one(self.cross_attn, q, cache["mem_k"], cache["mem_v"]))
         return self.norm3(x + self.ff(x))
@@ -93,7 +115,7 @@ class AgentIdentityDecoder(nn.Module):
         caches: list[dict[str, torch.Tensor]] = [{} for _ in self.layers]
         previous = self.bos.expand(n_seq, -1)  # [N, D]: BOS, then the embedding of the last identity
         identities, probs = [], []
-        for a in range(n):
+        for a in range(n - 1):
             h = (previous + memory[:, 1 + a]).unsqueeze(1)  # [N, 1, D]
             for layer, cache in zip(self.layers, caches):
                 h = layer(h, cache, memory)
@@ -107,5 +129,11 @@ class AgentIdentityDecoder(nn.Module):
             taken = taken | hard.bool()
             identities.append(identity)
             probs.append(p)
-            previous = self.id_embed(identity)
+            if a < n - 2:
+                previous = self.id_embed(identity)
+        # the last agent gets the one identity left: its masked softmax is exactly that one-hot, with zero
+        # gradient, so its decoding step is skipped (same values and gradients, n - 1 decoding steps)
+        last = (~taken).float()  # [N, n]
+        identities.append(last)
+        probs.append(last)
         return torch.stack(identities, dim=1), torch.stack(probs, dim=1)  # [N, n, n] each

@@ -43,20 +43,27 @@ def caid_regulate(
     modules: nn.ModuleDict,
     identities: str,
     contextual_state: bool,
+    steps: str = "all",
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Regulated agent Q-values and the mixer's state.
 
-    The encoder and decoder run only on the steps that hold an observation of the episode
-    (its transitions and its final observation), not on padding.
+    The encoder and decoder run only on the steps that are read afterwards, never on padding:
+    the learner's online pass reads the steps whose action is taken (``steps="current"``: the
+    transitions ``t``), its target pass the observations that follow them (``steps="next"``:
+    ``t + 1``, the final observation included); ``"all"`` gives both. Elsewhere the
+    identities are zero and ``c_hat`` is zero.
 
     :param qs: raw agent Q-values ``[B, T + 1, n, A]``.
+    :param steps: ``"current"``, ``"next"`` or ``"all"``.
     :return: ``Q_hat`` ``[B, T + 1, n, A]`` (Eq. 6) and ``state_hat`` ``[B, T + 1, d (+ D)]``.
     """
     b, t1, n, _ = batch.obs.shape
     filled = batch.mask[..., 0] > 0  # [B, T]
     valid = torch.zeros(b, t1, dtype=torch.bool, device=qs.device)
-    valid[:, :-1] |= filled
-    valid[:, 1:] |= filled  # the final observation of each episode
+    if steps in ("current", "all"):
+        valid[:, :-1] |= filled
+    if steps in ("next", "all"):
+        valid[:, 1:] |= filled  # the observation after each transition, the final one included
     memory = context_hat = None
     if "encoder" in modules:
         memory, c_valid = modules["encoder"](batch.state[valid], batch.obs[valid])  # Eq. 2: [V, n + 1, D], [V, D]

@@ -12,6 +12,8 @@ from __future__ import annotations
 import copy
 import io
 import json
+import pickle
+import random
 import sys
 import time
 import zipfile
@@ -40,6 +42,61 @@ from caid_algo.common.targets import td_lambda_targets
 
 SelfVD = TypeVar("SelfVD", bound="ValueDecomposition")
 RecurrentState = tuple[NDArray[np.float32], NDArray[np.int64]]
+
+
+def _rng_slots(venv: Any) -> list[tuple[str, Any, str, int | None]]:
+    """Where the numpy generators an env draws from live: ``(path, owner, attribute, list index)``.
+
+    Follows ``envs`` (a ``SyncVectorEnv``), ``env`` (wrappers, ``JointAgentEnv``) and
+    ``engine`` (the cmarl core, whose ``rngs`` hold one generator per batched env), and takes
+    ``np_random`` / ``_np_random`` / ``rng`` / ``rngs`` from each object's own attributes (a
+    gymnasium ``np_random`` property is not triggered; an unset ``_np_random`` is a slot too).
+    """
+    slots: list[tuple[str, Any, str, int | None]] = []
+    seen: set[int] = set()
+
+    def visit(obj: Any, path: str) -> None:
+        if id(obj) in seen or not hasattr(obj, "__dict__"):
+            return
+        seen.add(id(obj))
+        attrs = vars(obj)
+        for name in ("np_random", "_np_random", "rng", "rngs"):
+            value = attrs.get(name, False)
+            if isinstance(value, list):
+                slots.extend((f"{path}.{name}[{i}]", obj, name, i) for i, v in enumerate(value)
+                             if isinstance(v, np.random.Generator))  # fmt: skip
+            elif isinstance(value, np.random.Generator) or (value is None and name.endswith("np_random")):
+                slots.append((f"{path}.{name}", obj, name, None))
+        for name in ("envs", "env", "engine", "vector_env"):
+            child = attrs.get(name)
+            for i, c in enumerate(child) if isinstance(child, list | tuple) else [(None, child)]:
+                if c is not None:
+                    visit(c, f"{path}.{name}" + ("" if i is None else f"[{i}]"))
+
+    visit(venv, "env")
+    return slots
+
+
+def env_rng_states(venv: Any) -> dict[str, dict[str, Any]]:
+    """The bit-generator states of every generator of :func:`_rng_slots` that is set."""
+    out = {}
+    for path, owner, name, i in _rng_slots(venv):
+        g = getattr(owner, name) if i is None else getattr(owner, name)[i]
+        if isinstance(g, np.random.Generator):
+            out[path] = g.bit_generator.state
+    return out
+
+
+def set_env_rng_states(venv: Any, states: dict[str, dict[str, Any]]) -> None:
+    """Give the env's generators the states :func:`env_rng_states` took (unset ones are created)."""
+    for path, owner, name, i in _rng_slots(venv):
+        if path not in states:
+            continue
+        g = getattr(owner, name) if i is None else getattr(owner, name)[i]
+        if not isinstance(g, np.random.Generator):
+            g = np.random.Generator(getattr(np.random, states[path]["bit_generator"])())
+            setattr(owner, name, g)
+        g.bit_generator.state = states[path]
 
 
 def unroll(agent: RNNAgent, batch: EpisodeBatch, n_actions: int, agent_id: bool) -> torch.Tensor:
@@ -148,6 +205,7 @@ class ValueDecomposition:
             raise ValueError("env is None: pass an env (only load() builds a model without one)")
         self.num_timesteps, self.n_episodes, self.n_updates, self._last_target_episode = 0, 0, 0, 0
         self._episodes_since_train = 0
+        self._resume: dict[str, Any] | None = None  # what load() restored for an exact resume
         self._logger: Logger | None = None
         self.ep_info_buffer: deque[dict[str, Any]] = deque(maxlen=100)
         self.replay_buffer = EpisodeReplayBuffer(buffer_size, seed)
@@ -416,8 +474,12 @@ class ValueDecomposition:
         callback.on_training_start(locals(), globals())
         if self.runner is None:
             self.runner = EpisodeRunner(self.env)
-            self.runner.reset(seed=self.seed)
             b, n = self.env.num_envs, self.dims.n_agents
+            resume, self._resume = self._resume, None
+            if resume is not None and resume["at_boundary"] and not reset_num_timesteps:
+                self._resume_at_boundary(resume)
+            else:
+                self.runner.reset(seed=self.seed)
             self._hidden = self.agent.init_hidden(b, n)
             self._last = torch.full((b, n), -1, dtype=torch.long, device=self.device)
         callback.on_rollout_start()
@@ -427,6 +489,22 @@ class ValueDecomposition:
         callback.on_rollout_end()
         callback.on_training_end()
         return self
+
+    def _resume_at_boundary(self, resume: dict[str, Any]) -> None:
+        """Continue a run saved when every env had just finished an episode, as if it had never stopped.
+
+        The unbroken run's next step is the NEXT_STEP autoreset: its actions are drawn (and
+        ignored) and the env resets without a seed, drawing from its own generators. Here the
+        env's generators get their saved states back, the exploration draws of that step are
+        made, the step is counted, and the env is reset without a seed.
+        """
+        set_env_rng_states(self.env, resume["env_rngs"])
+        b, n, a = self.env.num_envs, self.dims.n_agents, self.dims.n_actions
+        if self.exploration_rate > 0:  # the draws _act makes
+            self.rng.random((b, n, a))
+            self.rng.random((b, n))
+        self.num_timesteps += b
+        self.runner.reset(seed=None)
 
     def _collect_step(self, callback: BaseCallback, log_interval: int) -> bool:
         runner = self.runner
@@ -482,23 +560,38 @@ class ValueDecomposition:
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str) -> None:
-        """Write one zip: parameters, target copies, optimiser, counters, hyperparameters and versions."""
+        """Write one zip: parameters, target copies, optimiser, counters, hyperparameters, versions and RNG states.
+
+        With ``n_envs=1`` a save at an episode boundary (``learn`` ended on the step that finished
+        an episode) resumes exactly: :meth:`load`, :meth:`load_replay_buffer` and
+        ``learn(..., reset_num_timesteps=False)`` continue as if training had never stopped.
+        """
         path = str(path)
         if not path.endswith(".zip"):
             path += ".zip"
         data = {
             "class": type(self).__name__, "hparams": self.hparams, "dims": self.dims.__dict__,
             "counters": {"num_timesteps": self.num_timesteps, "n_episodes": self.n_episodes,
-                         "n_updates": self.n_updates, "last_target_episode": self._last_target_episode},
+                         "n_updates": self.n_updates, "last_target_episode": self._last_target_episode,
+                         "episodes_since_train": self._episodes_since_train},
             "versions": {"caid_algo": caid_algo.__version__, "torch": torch.__version__,
                          "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__},
         }  # fmt: skip
         params = io.BytesIO()
         state = {"online": self.online.state_dict(), "target": self.target.state_dict()}
         torch.save({**state, "optimizer": self.optimizer.state_dict()}, params)
+        runner = self.runner
+        resume = {
+            "torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+            "rng": self.rng.bit_generator.state,
+            "at_boundary": runner is not None and bool(runner._resetting.all()),
+            "env_rngs": env_rng_states(self.env) if self.env is not None else {},
+        }  # fmt: skip
         with zipfile.ZipFile(path, "w") as zf:
             zf.writestr("data.json", json.dumps(data, indent=2, default=str))
             zf.writestr("parameters.pt", params.getvalue())
+            zf.writestr("resume.pkl", pickle.dumps(resume))
 
     @classmethod
     def load(cls: type[SelfVD], path: str, env: EnvLike | None = None, device: str | torch.device = "auto") -> SelfVD:
@@ -512,6 +605,7 @@ class ValueDecomposition:
         with zipfile.ZipFile(path) as zf:
             data = json.loads(zf.read("data.json"))
             params = torch.load(io.BytesIO(zf.read("parameters.pt")), map_location="cpu", weights_only=True)
+            resume = pickle.loads(zf.read("resume.pkl")) if "resume.pkl" in zf.namelist() else None
         if data["class"] != cls.__name__:
             raise ValueError(f"{path} holds a {data['class']} model, not {cls.__name__}; use {data['class']}.load")
         dims = JointDims(**data["dims"])
@@ -524,20 +618,25 @@ class ValueDecomposition:
         c = data["counters"]
         model.num_timesteps, model.n_episodes, model.n_updates = c["num_timesteps"], c["n_episodes"], c["n_updates"]
         model._last_target_episode = c["last_target_episode"]
+        model._episodes_since_train = c.get("episodes_since_train", 0)
+        if resume is not None:
+            torch.set_rng_state(resume["torch"])
+            np.random.set_state(resume["numpy"])
+            random.setstate(resume["python"])
+            if resume["cuda"] is not None and torch.cuda.is_available():
+                torch.cuda.set_rng_state_all(resume["cuda"])
+            model.rng.bit_generator.state = resume["rng"]
+            model._resume = resume
         return model
 
     def save_replay_buffer(self, path: str) -> None:
         """Pickle the replay buffer's episodes and sampling generator."""
-        import pickle
-
         with open(path, "wb") as f:
             pickle.dump({"episodes": self.replay_buffer.episodes, "pos": self.replay_buffer.pos,
                          "rng": self.replay_buffer.rng.bit_generator.state}, f)  # fmt: skip
 
     def load_replay_buffer(self, path: str) -> None:
         """Restore what :meth:`save_replay_buffer` wrote."""
-        import pickle
-
         with open(path, "rb") as f:
             data = pickle.load(f)
         self.replay_buffer.episodes, self.replay_buffer.pos = data["episodes"], data["pos"]

@@ -161,3 +161,46 @@ def test_mismatched_env_is_refused(tmp_path):
         QMIX.load(tmp_path / "m.zip", env="cmarl_envs/Balance-v0")
     with pytest.raises(ValueError, match="do not match"):
         model.evaluate(1, env=cmarl_envs.make("balance"))
+
+
+@pytest.mark.parametrize("cls", [CAID, QMIX])
+def test_resume_equals_unbroken_run(cls, tmp_path):
+    """learn(N) in one go == learn(N/2), save, load, learn(N/2) with one env and the same seed.
+
+    The game's episodes are 5 steps plus the NEXT_STEP reset step, so after 29 steps the
+    fifth episode has just ended: the save falls at an episode boundary (see docs/algorithm.md).
+    """
+    kwargs = {"n_envs": 1, "batch_size": 2, "buffer_size": 8, "target_update_interval": 3, "seed": 4}
+    half = 29
+    unbroken = cls(lambda: CoordinationGame(), **kwargs)
+    unbroken.learn(2 * half)
+    first = cls(lambda: CoordinationGame(), **kwargs)
+    first.learn(half)
+    first.save(tmp_path / "half")
+    first.save_replay_buffer(tmp_path / "half.pkl")
+    resumed = cls.load(tmp_path / "half.zip", env=lambda: CoordinationGame())
+    resumed.load_replay_buffer(tmp_path / "half.pkl")
+    resumed.learn(half, reset_num_timesteps=False)
+    assert resumed.num_timesteps == unbroken.num_timesteps == 2 * half
+    assert resumed.n_updates == unbroken.n_updates > first.n_updates > 0
+    for k, v in unbroken.online.state_dict().items():
+        torch.testing.assert_close(resumed.online.state_dict()[k], v, rtol=0, atol=0)
+    for k, v in unbroken.target.state_dict().items():
+        torch.testing.assert_close(resumed.target.state_dict()[k], v, rtol=0, atol=0)
+    assert len(resumed.replay_buffer) == len(unbroken.replay_buffer)
+    np.testing.assert_array_equal(resumed.replay_buffer.sample(2).obs, unbroken.replay_buffer.sample(2).obs)
+
+
+def test_tensorboard_log_writes_event_files(tmp_path):
+    pytest.importorskip("tensorboard")
+    model = QMIX(lambda: CoordinationGame(), seed=0, tensorboard_log=str(tmp_path), **SMALL)
+    model.learn(120, log_interval=4, tb_log_name="run")
+    events = list(tmp_path.glob("run_*/events.out.tfevents.*"))
+    assert events and events[0].stat().st_size > 0
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(events[0].parent))
+    acc.Reload()
+    tags = acc.Tags()["scalars"]
+    for tag in ("rollout/ep_rew_mean", "rollout/exploration_rate", "train/loss", "time/fps"):
+        assert tag in tags

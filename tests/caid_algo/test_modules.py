@@ -41,8 +41,10 @@ def test_straight_through_gradients_reach_the_decoder_from_the_td_loss():
     assert len(model.replay_buffer) >= 4
     model.train()
     decoder = model.online["decoder"]
-    grads = [p.grad for p in decoder.parameters()]
-    assert all(g is not None for g in grads)
+    # with two agents the second identity is the one left (forced, zero gradient), so id_embed, which
+    # feeds only the later decoding steps, takes no part; every other parameter gets a gradient
+    grads = {name: p.grad for name, p in decoder.named_parameters()}
+    assert all(g is not None for name, g in grads.items() if not name.startswith("id_embed"))
     assert decoder.head.weight.grad.abs().sum() > 0  # the identity logits learn from the TD loss (Eq. 8)
     assert decoder.bos.grad.abs().sum() > 0
 
@@ -110,3 +112,15 @@ def test_cached_decoder_layer_equals_a_causal_transformer_decoder_layer():
     cache: dict[str, torch.Tensor] = {}
     got = torch.cat([ours(tgt[:, a : a + 1], cache, memory) for a in range(n)], dim=1)
     torch.testing.assert_close(got, expected, atol=1e-5, rtol=1e-5)
+
+
+def test_every_decoder_parameter_learns_with_more_agents_and_the_last_identity_is_forced():
+    torch.manual_seed(0)
+    n = 4
+    enc, dec = ContextualStateEncoder(5, 3, 16, 2, 1), AgentIdentityDecoder(n, 16, 2, 1)
+    memory, _ = enc(torch.randn(32, 5), torch.randn(32, n, 3))
+    ids, probs = dec(memory)
+    (ids * torch.randn(n, n)).sum().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in dec.parameters())
+    # the last agent's distribution is the one-hot of the identity left, as the masked softmax gives
+    torch.testing.assert_close(probs[:, -1], 1.0 - ids[:, :-1].detach().sum(1).round())
