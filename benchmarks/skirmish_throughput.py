@@ -133,7 +133,7 @@ def main() -> None:
             continue
         s = peer["rates"][f"{SMAX_OF[n]}/{B}"]
         print(
-            f"| {n} vs {SMAX_OF[n]} | {B} | {r:,.0f} | {s['python']:,.0f} | {s['jit-step']:,.0f} | {s['scan']:,.0f} "
+            f"| {n} vs {SMAX_OF[n]} | {B} | {r:,.0f} | {s['python']:,.1f} | {s['jit-step']:,.0f} | {s['scan']:,.0f} "
             f"| {r / s['python']:.1f}x | {r / s['scan']:.2f}x |"
         )
     if peer is not None:

@@ -22,65 +22,107 @@ from cmarl_envs.skirmish.sim import AIR, ATTACK, HEAL, HEALS, HITS_AIR, HP, MOVE
 DIFFICULTIES: tuple[str, ...] = ("easy", "normal", "hard")
 
 
-def can_attack(bt: Battle, dist: NDArray[np.float64]) -> NDArray[np.bool_]:
+class _Pairs:
+    """Per-episode ``[B, U, U]`` masks of who may target whom, before range and health."""
+
+    def __init__(self, bt: Battle) -> None:
+        ut = bt.utype
+        n = ut.shape[1]
+        self.key = (ut.shape, ut.tobytes(), bt.team.tobytes())
+        opp = (bt.team[:, None] != bt.team[None, :])[None]
+        mate = ((bt.team[:, None] == bt.team[None, :]) & ~np.eye(n, dtype=bool))[None]
+        air_ok = HITS_AIR[ut][:, :, None] | ~AIR[ut][:, None, :]
+        heals = HEALS[ut]
+        self.heals = heals
+        self.has_heals = bool(heals.any())
+        self.opp_ok = opp & air_ok  # an opponent it can hit
+        self.attack_ok = self.opp_ok & ~heals[:, :, None]
+        self.heal_ok = mate & heals[:, :, None] & ~heals[:, None, :]
+        self.mate = mate
+        self.shoot_range = SHOOT_RANGE[ut][:, :, None]
+        self.sight = SIGHT[ut][:, :, None]
+        self.max_hp = HP[ut]
+
+
+def pairs(bt: Battle) -> _Pairs:
+    """The cached :class:`_Pairs` of ``bt``, rebuilt when its types change."""
+    c = getattr(bt, "_pairs_cache", None)
+    if c is None or c.key != (bt.utype.shape, bt.utype.tobytes(), bt.team.tobytes()):
+        c = _Pairs(bt)
+        bt._pairs_cache = c  # type: ignore[attr-defined]
+    return c
+
+
+def _both_alive(alive: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    return alive[:, :, None] & alive[:, None, :]
+
+
+def can_attack(bt: Battle, dist: NDArray[np.float64], both_alive: NDArray[np.bool_] | None = None) -> NDArray[np.bool_]:
     """``[B, U, U]`` unit i may attack unit j now: alive opponents, in SMACv2's masked range."""
-    ut, alive = bt.utype, bt.alive
-    opp = bt.team[:, None] != bt.team[None, :]
-    air_ok = HITS_AIR[ut][:, :, None] | ~AIR[ut][:, None, :]
-    ok = alive[:, :, None] & alive[:, None, :] & opp[None] & air_ok & ~HEALS[ut][:, :, None]
-    return ok & (dist <= SHOOT_RANGE[ut][:, :, None])
+    p = pairs(bt)
+    ok = p.attack_ok & (_both_alive(bt.alive) if both_alive is None else both_alive)
+    ok &= dist <= p.shoot_range
+    return ok
 
 
-def can_heal(bt: Battle, dist: NDArray[np.float64]) -> NDArray[np.bool_]:
+def can_heal(bt: Battle, dist: NDArray[np.float64], both_alive: NDArray[np.bool_] | None = None) -> NDArray[np.bool_]:
     """``[B, U, U]`` unit i (a medivac) may heal unit j: a live non-medivac teammate in range."""
-    ut, alive = bt.utype, bt.alive
-    n = dist.shape[1]
-    mate = (bt.team[:, None] == bt.team[None, :]) & ~np.eye(n, dtype=bool)
-    ok = alive[:, :, None] & alive[:, None, :] & mate[None] & HEALS[ut][:, :, None] & ~HEALS[ut][:, None, :]
-    return ok & (dist <= SHOOT_RANGE[ut][:, :, None])
+    p = pairs(bt)
+    ok = p.heal_ok & (_both_alive(bt.alive) if both_alive is None else both_alive)
+    ok &= dist <= p.shoot_range
+    return ok
 
 
 def scripted_orders(
-    bt: Battle, side: int, difficulty: str, goal: NDArray[np.float64]
+    bt: Battle,
+    side: int,
+    difficulty: str,
+    goal: NDArray[np.float64],
+    dist: NDArray[np.float64] | None = None,
+    shootable: NDArray[np.bool_] | None = None,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
     """``(kind, direction, target)`` ``[B, U]`` orders for the units of team ``side``.
 
     :param goal: ``[B, 2]`` where the side walks when it sees no opponent.
+    :param dist: ``bt.dist()``, and ``shootable`` ``can_attack(bt, dist)``, when the caller has them.
     """
     if difficulty not in DIFFICULTIES:
         raise ValueError(f"difficulty={difficulty!r}: expected one of {DIFFICULTIES}")
-    dist = bt.dist()
-    ut, alive = bt.utype, bt.alive
-    n = dist.shape[1]
+    if dist is None:
+        dist = bt.dist()
+    p = pairs(bt)
+    alive = bt.alive
+    both = _both_alive(alive)
     inf = np.inf
-    shootable = can_attack(bt, dist)
+    if shootable is None:
+        shootable = can_attack(bt, dist, both)
     if difficulty == "hard":
         score = np.where(shootable, (bt.hp + bt.shield)[:, None, :], inf)
     else:
         score = np.where(shootable, dist, inf)
     in_range = shootable.any(2)
     best = score.argmin(2)
-    opp = (bt.team[:, None] != bt.team[None, :])[None] & alive[:, None, :] & alive[:, :, None]
-    air_ok = HITS_AIR[ut][:, :, None] | ~AIR[ut][:, None, :]
-    visible = opp & air_ok & (dist < SIGHT[ut][:, :, None])
-    seen = visible.any(2) & (difficulty != "easy")
+    visible = p.opp_ok & both
+    visible &= dist < p.sight
     nearest = np.where(visible, dist, inf).argmin(2)
 
     heading = goal[:, None, :] - bt.pos  # [B, U, 2]
     direction = (heading[:, :, None, :] * sim.DIRECTIONS[None, None]).sum(-1).argmax(2)
-    kind = np.full((bt.hp.shape[0], n), MOVE, np.int64)
-    kind = np.where(seen, ATTACK, kind)
-    kind = np.where(in_range, ATTACK, kind)
+    if difficulty == "easy":
+        kind = np.where(in_range, ATTACK, MOVE)
+    else:
+        kind = np.where(in_range | visible.any(2), ATTACK, MOVE)
     target = np.where(in_range, best, nearest)
-    # Medivacs: heal the most damaged teammate in sight, else follow the nearest teammate.
-    mate = (bt.team[:, None] == bt.team[None, :]) & ~np.eye(n, dtype=bool)
-    patient = mate[None] & alive[:, None, :] & ~HEALS[ut][:, None, :]
-    missing = np.where(patient & (dist < SIGHT[ut][:, :, None]), (HP[ut] - bt.hp)[:, None, :], -1.0)
-    nearest_mate = np.where(patient, dist, inf).argmin(2)
-    hurt = missing.max(2) > 0
-    medivac = HEALS[ut]
-    kind = np.where(medivac & patient.any(2), HEAL, np.where(medivac, STOP, kind))
-    target = np.where(medivac, np.where(hurt, missing.argmax(2), nearest_mate), target)
+    if p.has_heals:
+        # Medivacs: heal the most damaged teammate in sight, else follow the nearest teammate.
+        ut = bt.utype
+        patient = p.mate & alive[:, None, :] & ~HEALS[ut][:, None, :]
+        missing = np.where(patient & (dist < p.sight), (p.max_hp - bt.hp)[:, None, :], -1.0)
+        nearest_mate = np.where(patient, dist, inf).argmin(2)
+        hurt = missing.max(2) > 0
+        medivac = p.heals
+        kind = np.where(medivac & patient.any(2), HEAL, np.where(medivac, STOP, kind))
+        target = np.where(medivac, np.where(hurt, missing.argmax(2), nearest_mate), target)
     mine = bt.team[None, :] == side
     return np.where(mine, kind, STOP), np.where(mine, direction, 0), np.where(mine, target, 0)
 
