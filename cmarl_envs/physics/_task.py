@@ -41,6 +41,11 @@ class PhysicsTask(BatchedTask):
         self._table = ACTION_TABLES[n_discrete_actions]
         #: per-agent force scale ``[B, n]`` (a context feature in some tasks).
         self.force_scale = np.ones((num_envs, self.n_agents))
+        #: the last step's team reward ``[B]``, written by the task's ``step``.
+        self._reward = np.zeros(num_envs)
+
+    def team_reward(self) -> NDArray[np.float64]:
+        return self._reward
 
     def agent_forces(self, actions: NDArray[np.generic]) -> NDArray[np.float64]:
         """``[B, n, 2]`` forces for entity-order actions."""

@@ -128,7 +128,6 @@ class BalanceTask(PhysicsTask):
         self.goal = np.zeros((num_envs, 2))
         self.line_length = np.full(num_envs, 0.8)
         self.prev_dist = np.zeros(num_envs)
-        self._reward = np.zeros(num_envs)
         self._ground = np.zeros(num_envs, bool)
         self._on_goal = np.zeros(num_envs, bool)
 
@@ -201,9 +200,6 @@ class BalanceTask(PhysicsTask):
         )  # [B, 8]
         shared = np.broadcast_to(shared[:, None], (self.num_envs, n, 8))
         return np.concatenate([pos, vel, pos - pkg, pos - line, shared], axis=2).astype(np.float32)
-
-    def team_reward(self) -> NDArray[np.float64]:
-        return self._reward
 
     def terminated(self) -> NDArray[np.bool_]:
         return self._ground | self._on_goal

@@ -133,7 +133,6 @@ class DispersionTask(PhysicsTask):
         self.world = PhysicsBatch(num_envs, self._build_world, x_semidim=POS_RANGE, y_semidim=POS_RANGE)
         self.food = np.zeros((num_envs, n_food, 2))
         self.eaten = np.zeros((num_envs, n_food), bool)
-        self._reward = np.zeros(num_envs)
         self._individual = np.zeros((num_envs, n_agents))
 
     def _build_world(self, space: pymunk.Space) -> list[pymunk.Body]:
@@ -187,9 +186,6 @@ class DispersionTask(PhysicsTask):
         obs[:, :, 5::3] = self.food[:, None, :, 1] - pos[:, :, 1, None]
         obs[:, :, 6::3] = self.eaten[:, None, :]
         return obs
-
-    def team_reward(self) -> NDArray[np.float64]:
-        return self._reward
 
     def individual_reward(self) -> NDArray[np.float64]:
         return self._individual

@@ -196,7 +196,6 @@ class PassageTask(PhysicsTask):
         self.wall = np.ones((num_envs, N_SLOTS), bool)  # slots that hold a box
         self.prev_dist = np.zeros((num_envs, N_AGENTS))
         self.collisions = np.zeros(num_envs, np.int64)
-        self._reward = np.zeros(num_envs)
         self._individual = np.zeros((num_envs, N_AGENTS))
         self._on_goal = np.zeros((num_envs, N_AGENTS), bool)
 
@@ -268,9 +267,6 @@ class PassageTask(PhysicsTask):
         obs[:, :, 6::2] = self.gap_x[:, None, :] - pos[:, :, 0, None]  # [B, n, P]
         obs[:, :, 7::2] = -pos[:, :, 1, None]  # the gaps are centred on y = 0
         return obs
-
-    def team_reward(self) -> NDArray[np.float64]:
-        return self._reward
 
     def individual_reward(self) -> NDArray[np.float64]:
         return self._individual

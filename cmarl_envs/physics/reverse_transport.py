@@ -146,7 +146,6 @@ class ReverseTransportTask(PhysicsTask):
         self.PKG = n_agents
         self.goal = np.zeros((num_envs, 2))
         self.prev_dist = np.zeros(num_envs)
-        self._reward = np.zeros(num_envs)
         self._on_goal = np.zeros(num_envs, bool)
 
     def _build_world(self, space: pymunk.Space) -> list[pymunk.Body]:
@@ -205,9 +204,6 @@ class ReverseTransportTask(PhysicsTask):
         obs[..., 6:8] = pkg - pos
         obs[..., 8:10] = pkg - self.goal[:, None]
         return obs
-
-    def team_reward(self) -> NDArray[np.float64]:
-        return self._reward
 
     def terminated(self) -> NDArray[np.bool_]:
         return self._on_goal
