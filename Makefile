@@ -1,5 +1,6 @@
 # The commands a newcomer types. Each builds the virtual environment on first use.
-#   make demo   roll out every physics task, print returns, write GIFs to outputs/
+#   make demo   train CAID on Balance for a short run, print its learning curve, save the model
+#   make gifs   roll out every physics task, print returns, write GIFs to outputs/
 #   make test   lint and run the test suite
 VENV ?= .venv
 PYTHON ?= python3
@@ -8,7 +9,7 @@ TORCH_SPEC ?= torch>=2.2
 EXTRAS ?= dev,bench
 PY := $(VENV)/bin/python
 
-.PHONY: demo test lint bench clean
+.PHONY: demo gifs test lint bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,6 +19,10 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 demo: $(VENV)/.installed
+	mkdir -p outputs
+	$(PY) examples/train_caid.py --save outputs/caid_balance.zip
+
+gifs: $(VENV)/.installed
 	$(PY) examples/render_gif.py --all
 
 lint: $(VENV)/.installed
