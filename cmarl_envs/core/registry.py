@@ -28,6 +28,7 @@ TASKS: MappingProxyType[str, str] = MappingProxyType(
         },
         "traffic_grid3x4": "cmarl_envs.traffic.grid_v0",
         "traffic_grid4x4": "cmarl_envs.traffic.grid_v0",
+        "traffic_net": "cmarl_envs.traffic.net_v0",
     }
 )
 

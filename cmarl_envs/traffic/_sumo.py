@@ -12,6 +12,10 @@ Backends, chosen by the env's ``backend`` argument:
 * ``"auto"`` (default): libsumo if the slot is free, else TraCI;
 * ``"libsumo"``: libsumo, or a ``RuntimeError`` if another live env holds it;
 * ``"traci"``: always a private ``sumo`` subprocess.
+
+Every error SUMO reports (``libsumo.TraCIException``, ``FatalTraCIError``, a ``sumo``
+subprocess that died) reaches the caller as a :class:`SumoError`, a ``RuntimeError`` that
+says which env and which operation failed (the task wraps its calls with :data:`SUMO_ERRORS`).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import io
 import itertools
 import os
 import subprocess
+import tempfile
 import weakref
 from collections.abc import Sequence
 from typing import Any
@@ -32,7 +37,8 @@ import traci
 from numpy.typing import NDArray
 
 BACKENDS = ("auto", "libsumo", "traci")
-#: command-line options every simulation gets (quiet; no teleports; tripinfo aggregates).
+#: command-line options every simulation gets (quiet; tripinfo aggregates; waiting time
+#: accumulated over 1,000 s, as sumo-rl); the task adds ``--time-to-teleport``.
 BASE_OPTIONS = (
     "--no-step-log",
     "true",
@@ -40,12 +46,51 @@ BASE_OPTIONS = (
     "true",
     "--duration-log.disable",
     "true",
-    "--time-to-teleport",
-    "-1",
+    "--waiting-time-memory",
+    "1000",
     "--tripinfo-output",
     os.devnull,
 )
 _LANE_VARS = (traci.constants.LAST_STEP_VEHICLE_NUMBER, traci.constants.LAST_STEP_VEHICLE_HALTING_NUMBER)
+_VEHICLE_VARS = (traci.constants.VAR_LANE_ID, traci.constants.VAR_ACCUMULATED_WAITING_TIME)
+
+
+def _sumo_errors() -> tuple[type[BaseException], ...]:
+    """Every class libsumo and TraCI raise on a failure.
+
+    Importing libsumo rebinds ``traci.exceptions.TraCIException`` to libsumo's class, while
+    TraCI's own modules keep the class they imported: collect them all.
+    """
+    import traci.connection
+    import traci.main
+
+    found = [ConnectionError]
+    for module in (libsumo, traci, traci.exceptions, traci.main, traci.connection):
+        for name in ("TraCIException", "FatalTraCIError"):
+            cls = getattr(module, name, None)
+            if isinstance(cls, type) and issubclass(cls, BaseException):
+                found.append(cls)
+    return tuple(dict.fromkeys(found))
+
+
+#: the exceptions through which libsumo and TraCI report a failure.
+SUMO_ERRORS = _sumo_errors()
+
+
+class SumoError(RuntimeError):
+    """SUMO failed (a bad input file, a dead ``sumo`` process, a rejected command)."""
+
+
+class TeleportError(SumoError):
+    """A vehicle was teleported (``time_to_teleport`` enabled, ``on_teleport="raise"``)."""
+
+
+try:  # libsumo's compiled getters, without its Python wrappers
+    _libsumo_lane_vehicles = libsumo._libsumo.lane_getLastStepVehicleNumber
+    _libsumo_lane_halting = libsumo._libsumo.lane_getLastStepHaltingNumber
+except AttributeError:  # another libsumo layout
+    _libsumo_lane_vehicles = libsumo.lane.getLastStepVehicleNumber
+    _libsumo_lane_halting = libsumo.lane.getLastStepHaltingNumber
 _labels = itertools.count()
 _libsumo_owner: list[Any] = [None, 0]  # [the live LibsumoSimulation or None, its process id]
 
@@ -81,6 +126,7 @@ class Simulation:
         self.lanes = list(lanes)
         self.api: Any = None
         self.started = False
+        self._watched: set[str] = set()  # vehicles subscribed by vehicle_waiting
 
     def load(self, options: Sequence[str]) -> None:
         """(Re)start the simulation at time 0 with ``options`` (net, routes, seed, ...)."""
@@ -118,6 +164,28 @@ class Simulation:
         halt = np.fromiter((lane.getLastStepHaltingNumber(x) for x in self.lanes), float, len(self.lanes))
         return veh, halt
 
+    def vehicle_waiting(self) -> dict[str, dict[int, Any]]:
+        """``{vehicle: {VAR_LANE_ID: lane, VAR_ACCUMULATED_WAITING_TIME: s}}`` of every running vehicle.
+
+        One ``getIDList`` per call, one subscription per new vehicle, and one batched read
+        of all subscription results (subscriptions end with the vehicle, and at a load).
+        """
+        vehicle = self.api.vehicle
+        ids = vehicle.getIDList()
+        if len(ids) != len(self._watched) or not self._watched.issuperset(ids):
+            for v in set(ids) - self._watched:
+                vehicle.subscribe(v, _VEHICLE_VARS)  # answers at once on both backends
+            self._watched = set(ids)
+        return vehicle.getAllSubscriptionResults()
+
+    def error_output(self) -> str:
+        """What the simulator printed about its last error, if it is not in the exception."""
+        return ""
+
+    def teleports(self) -> int:
+        """Teleports started since the simulation was loaded."""
+        return int(float(self.api.simulation.getParameter("", "stats.teleports.total")))
+
     def trip_stats(self) -> dict[str, float]:
         """SUMO's tripinfo aggregates over arrived vehicles: count, mean duration and time loss."""
         get = self.api.simulation.getParameter
@@ -150,16 +218,24 @@ class LibsumoSimulation(Simulation):
         _libsumo_owner[:] = [self, os.getpid()]
 
     def load(self, options: Sequence[str]) -> None:
+        self._watched = set()
         if self.started:
             libsumo.load(list(options))
         else:
             libsumo.start([sumo_binary(), *options])
             self.started = True
 
+    def lane_counts(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        # the compiled getters directly (the Python wrappers double the cost); on libsumo,
+        # direct getters beat lane subscriptions (measured: 120 us vs 430 us + 300 us of step)
+        veh, halt, lanes = _libsumo_lane_vehicles, _libsumo_lane_halting, self.lanes
+        return np.array([veh(x) for x in lanes], float), np.array([halt(x) for x in lanes], float)
+
     def close(self) -> None:
         if _libsumo_owner[0] is self and _libsumo_owner[1] == os.getpid():
             if self.started:
-                libsumo.close()
+                with contextlib.suppress(*SUMO_ERRORS):
+                    libsumo.close()
             _libsumo_owner[:] = [None, 0]
         self.started = False
 
@@ -172,23 +248,33 @@ class TraciSimulation(Simulation):
     def __init__(self, lanes: Sequence[str]) -> None:
         super().__init__(lanes)
         self.label = f"cmarl_traffic_{os.getpid()}_{next(_labels)}"
+        self.proc: subprocess.Popen | None = None
+        self.stderr: Any = None
 
     def load(self, options: Sequence[str]) -> None:
+        self._watched = set()
         if self.started:
             self.api.load(list(options))
         else:
             port = traci.getFreeSocketPort()
             cmd = [sumo_binary(), *options, "--remote-port", str(port)]
-            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            self.stderr = tempfile.TemporaryFile()  # sumo's error messages, for SumoError
+            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=self.stderr)
             try:  # traci.start would poll the port once a second; sumo is up in ~0.1 s
                 with contextlib.redirect_stdout(io.StringIO()):  # traci prints every retry
                     self.api = traci.connect(
                         port, numRetries=400, proc=proc, waitBetweenRetries=0.025, label=self.label
                     )
-            except BaseException:
+            except BaseException as e:
                 proc.kill()
                 proc.wait()
+                message = self.error_output() or str(e)
+                self.stderr.close()
+                self.stderr = None
+                if isinstance(e, SUMO_ERRORS):
+                    raise SumoError(f"sumo did not start: {message}") from e
                 raise
+            self.proc = proc
             self.started = True
         for lane in self.lanes:  # subscriptions do not survive a load
             self.api.lane.subscribe(lane, _LANE_VARS)
@@ -203,9 +289,25 @@ class TraciSimulation(Simulation):
         if self.started:
             try:
                 self.api.close()
-            except traci.exceptions.FatalTraCIError:
+            except (*SUMO_ERRORS, OSError):
                 pass  # the subprocess already ended
             self.started = False
+        if self.proc is not None:
+            if self.proc.poll() is None:
+                self.proc.kill()
+            self.proc.wait()
+            self.proc = None
+        if self.stderr is not None:
+            self.stderr.close()
+            self.stderr = None
+
+    def error_output(self) -> str:
+        """The last lines sumo wrote to its standard error."""
+        if self.stderr is None:
+            return ""
+        self.stderr.seek(0)
+        lines = self.stderr.read().decode(errors="replace").strip().splitlines()
+        return "; ".join(lines[-3:])
 
 
 def open_simulation(backend: str, lanes: Sequence[str]) -> Simulation:

@@ -1,22 +1,33 @@
-"""Traffic grid: the signals of a SUMO grid cooperate to keep queues short.
+"""Traffic grid: the signals of a SUMO network cooperate to keep queues short.
 
 ## Description
-A ``rows`` x ``cols`` grid from SUMO's ``netgenerate`` (``block_length``-metre blocks,
-``lanes`` lanes per approach, a fringe road behind every border junction), every
-junction a traffic light and an agent. Demand is drawn per episode from the context:
-Poisson arrivals at the boundary entries, a heavy north-south axis in the morning that
-becomes a heavy east-west axis in the evening at the context's switch time, and turn
-ratios at each junction (see :mod:`cmarl_envs.traffic.demand`). The simulation is SUMO
-itself, in-process through libsumo, or over TraCI for a second live env of the same
-process (see :mod:`cmarl_envs.traffic._sumo`).
+By default a ``rows`` x ``cols`` grid from SUMO's ``netgenerate`` (``block_length``-metre
+blocks, ``lanes`` lanes per approach, optionally ``turn_lanes`` dedicated left-turn lanes,
+a fringe road behind every border junction), every junction a traffic light and an agent.
+Demand is drawn per episode from the context: Poisson arrivals at the boundary entries, a
+heavy north-south axis in the morning that becomes a heavy east-west axis in the evening
+at the context's switch time, and turn ratios at each junction (see
+:mod:`cmarl_envs.traffic.demand`).
+
+**Bring your own network**: ``net_file=`` (any SUMO ``.net.xml``) with ``route_file=``
+(its demand, any SUMO route file: vehicles, flows, trips) replaces the grid; every traffic
+light with controlled links is an agent. ``route_file=`` alone keeps the generated grid
+and replaces the generated demand. With a route file the demand is the file's, and the
+only context feature is ``sumo_seed`` (SUMO's ``--seed``: departure lanes and speeds,
+driver imperfection, ...).
+
+The simulation is SUMO itself, in-process through libsumo, or over TraCI for a second
+live env of the same process (see :mod:`cmarl_envs.traffic._sumo`).
 
 ## Action Space
-``Discrete(G)``: the index of the next green phase of the signal's program (G = 2 on
-netgenerate grids: north-south, east-west, each with permissive left turns). Choosing a
-different green than the current one shows ``yellow_time`` seconds of yellow on the links
-that lose their green, then the new green. Decisions every ``delta_time`` seconds; a green
-must stay at least ``min_green`` seconds, and until then the action mask allows only the
-current green (the engine rejects any other action).
+``Discrete(G)``: the index of the next green phase of the signal's program, G the most
+greens of any signal (2 on netgenerate grids: north-south, east-west, each with
+permissive left turns; 4 with turn lanes: through and protected left per axis). A signal
+with fewer greens has its extra actions masked out. Choosing a different green than the
+current one shows ``yellow_time`` seconds of yellow on the links that lose their green,
+then the new green. Decisions every ``delta_time`` seconds; a green must stay at least
+``min_green`` seconds, and until then the action mask allows only the current green (the
+engine rejects any other action).
 
 ## Observation Space
 ``Box(-inf, inf, (G + 1 + 2L,), float32)``, values in [0, 1], with L the most incoming
@@ -33,9 +44,21 @@ The global state is every agent's observation (by name) and the time as a fracti
 episode.
 
 ## Rewards
-Team reward: minus the mean, over every signal's incoming lanes, of the lane's queue
-(halting vehicles / capacity), after each decision step: in [-1, 0].
-``infos[agent]["individual_reward"]``: the same mean over the agent's own lanes.
+Chosen by ``reward=``; the team reward is computed after each decision step, and
+``infos[agent]["individual_reward"]`` is the same quantity over the agent's own signal:
+
+* ``"queue"`` (default): minus the mean, over incoming lanes, of the lane queue (halting
+  vehicles / capacity); in [-1, 0].
+* ``"wait"``: the drop of accumulated waiting time since the last decision (sumo-rl's
+  ``diff-waiting-time``): W = sum, over the vehicles on the incoming lanes, of the waiting
+  time (speed < 0.1 m/s, SUMO's accumulated waiting time over the last 1,000 s) each has
+  accumulated on the lane it is on; reward = (W_before - W_after) / (delta_time x the
+  incoming lanes' total capacity): waiting seconds removed per second per vehicle slot,
+  -1 when every slot is full and halting through the step; positive when long-waiting
+  vehicles leave.
+* ``"pressure"``: minus |sum over the signal's links (incoming lane -> outgoing lane) of
+  (incoming lane density - outgoing lane density)| / number of links, density = vehicles
+  / capacity (at most 1); in [-1, 0]. The team reward is the mean over signals.
 
 ## Starting State
 An empty network at time 0, every signal showing its first green, already free to switch.
@@ -43,10 +66,12 @@ SUMO loads the episode at its first step (a reset itself runs no simulation).
 
 ## Episode End
 Never terminated; truncated after ``max_cycles`` decisions (default 720: 3,600 simulated
-seconds at ``delta_time=5``). The demand is generated for ``max_cycles * delta_time``
-seconds, and the switch time is a fraction of that.
+seconds at ``delta_time=5``). Generated demand spans ``max_cycles * delta_time`` seconds,
+and the switch time is a fraction of that.
 
 ## Context
+Generated demand:
+
 | feature | default | train | test | unit |
 |---|---|---|---|---|
 | arrival_rate | 100 | [60, 140] | [20, 60) and (140, 250] | vehicles/h per boundary entry |
@@ -60,15 +85,23 @@ episode is a pure function of its context and the actions (and ``reset(seed=s)``
 the context). ``env.context["schedule"]`` lists the morning and evening phases in steps;
 ``infos[agent]["context_phase"]`` names the one in force.
 
+With a route file: one feature, ``sumo_seed`` (integer; default 23423, SUMO's own; train
+[0, 99999], test [100000, 2147483646]), passed to SUMO as ``--seed``; no schedule.
+
 ## Arguments
-``rows=4``, ``cols=4``, ``block_length=200`` (m), ``lanes=2``, ``delta_time=5``,
-``yellow_time=3``, ``min_green=5`` (s), ``backend="auto"`` (``"libsumo"``, ``"traci"``),
-and every argument of :class:`~cmarl_envs.core.base.CMARLParallelEnv`.
+``rows=4``, ``cols=4``, ``block_length=200`` (m), ``lanes=2``, ``turn_lanes=0``,
+``turn_lane_length=None`` (m, the whole block), or ``net_file=`` (then no grid argument);
+``route_file=None``; ``reward="queue"`` (``"wait"``, ``"pressure"``); ``delta_time=5``,
+``yellow_time=3``, ``min_green=5`` (s); ``time_to_teleport=-1`` (s; SUMO's
+``--time-to-teleport``, -1 = never) and ``on_teleport="raise"`` (a teleport raises
+:class:`~cmarl_envs.traffic._sumo.TeleportError`; ``"count"``: counted in the metrics'
+``teleports``); ``backend="auto"`` (``"libsumo"``, ``"traci"``); and every argument of
+:class:`~cmarl_envs.core.base.CMARLParallelEnv`.
 
 ## Episode statistics
 ``infos[agent]["episode"]`` and ``env.metrics()`` add the metrics of
 :mod:`cmarl_envs.traffic.metrics` (mean queue, mean delay, mean travel time, vehicles
-still in the network, ...).
+still in the network, teleports, ...).
 
 ## Version History
 * v0: initial release.
@@ -76,6 +109,7 @@ still in the network, ...).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -90,13 +124,16 @@ from cmarl_envs.core.base import CMARLParallelEnv
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.core.task import BatchedTask
 from cmarl_envs.traffic import _sumo
-from cmarl_envs.traffic.demand import Arrivals, grid_routes, sample_arrivals
+from cmarl_envs.traffic.demand import Arrivals, GridRoutes, grid_routes, sample_arrivals
 from cmarl_envs.traffic.metrics import EpisodeMetrics
-from cmarl_envs.traffic.networks import grid_network
+from cmarl_envs.traffic.networks import Network, grid_network, read_network
 
 #: metres of lane one stopped vehicle takes: SUMO's default length 5 m plus min gap 2.5 m.
 VEHICLE_SPACE = 7.5
 PHASE_COLORS = [(40, 160, 60), (40, 90, 200), (200, 120, 30), (150, 50, 160)]
+REWARDS = ("queue", "wait", "pressure")
+#: SUMO's default ``--seed``.
+SUMO_DEFAULT_SEED = 23423
 
 CONTEXT_FEATURES = (
     ContextFeature(
@@ -121,6 +158,14 @@ CONTEXT_FEATURES = (
     ),
 )  # fmt: skip
 
+#: the features of an episode whose demand is a route file: only SUMO's seed varies.
+ROUTE_FILE_FEATURES = (
+    ContextFeature(
+        "sumo_seed", SUMO_DEFAULT_SEED, 0, 2**31 - 2, (0, 99_999), unit="", integer=True,
+        description="SUMO's --seed (departure lanes and speeds, driver imperfection); the demand is the route file's",
+    ),
+)  # fmt: skip
+
 
 def context_seed(context: dict[str, Any]) -> int:
     """The SUMO and demand seed of a context: a hash of its feature values."""
@@ -128,8 +173,22 @@ def context_seed(context: dict[str, Any]) -> int:
     return int(digest[:8], 16) % (2**31 - 1)
 
 
+def _expand_split_edges(routes: GridRoutes, network: Network) -> GridRoutes:
+    """Routes through edges that netgenerate split (short turn lanes: ``A1A0`` + ``A1A0.150.00``)."""
+    splits: dict[str, list[tuple[float, str]]] = {}
+    for e, _, _ in network.edges:
+        base, dot, offset = e.partition(".")
+        if dot:
+            splits.setdefault(base, []).append((float(offset), e))
+    if not splits:
+        return routes
+    chain = {base: [base, *(e for _, e in sorted(parts))] for base, parts in splits.items()}
+    edges = tuple(tuple(x for e in r for x in chain.get(e, [e])) for r in routes.edges)
+    return dataclasses.replace(routes, edges=edges)
+
+
 class TrafficGridTask(BatchedTask):
-    """One traffic-grid episode on SUMO (``num_envs`` must be 1: one simulation per env)."""
+    """One traffic episode on SUMO (``num_envs`` must be 1: one simulation per env)."""
 
     name = "traffic_grid"
     default_max_cycles = 720
@@ -138,13 +197,20 @@ class TrafficGridTask(BatchedTask):
     def __init__(
         self,
         num_envs: int,
-        rows: int = 4,
-        cols: int = 4,
-        block_length: float = 200.0,
-        lanes: int = 2,
+        rows: int | None = None,
+        cols: int | None = None,
+        block_length: float | None = None,
+        lanes: int | None = None,
+        turn_lanes: int | None = None,
+        turn_lane_length: float | None = None,
+        net_file: str | os.PathLike | None = None,
+        route_file: str | os.PathLike | None = None,
+        reward: str = "queue",
         delta_time: int = 5,
         yellow_time: int = 3,
         min_green: int = 5,
+        time_to_teleport: float = -1,
+        on_teleport: str = "raise",
         backend: str = "auto",
         continuous_actions: bool = False,
     ) -> None:
@@ -156,51 +222,136 @@ class TrafficGridTask(BatchedTask):
             )
         if continuous_actions:
             raise ValueError("traffic has discrete actions only (the next green phase)")
+        self._check_arguments(backend, reward, on_teleport, time_to_teleport, delta_time, yellow_time, min_green)
+        grid_args = {
+            "rows": rows, "cols": cols, "block_length": block_length, "lanes": lanes,
+            "turn_lanes": turn_lanes, "turn_lane_length": turn_lane_length,
+        }  # fmt: skip
+        self.delta_time, self.yellow_time, self.min_green = int(delta_time), int(yellow_time), int(min_green)
+        self.backend = backend
+        self.reward_name = reward
+        self.time_to_teleport, self.on_teleport = float(time_to_teleport), on_teleport
+        if net_file is not None:
+            given = [k for k, v in grid_args.items() if v is not None]
+            if given:
+                raise ValueError(
+                    f"net_file replaces the generated grid: drop {given} (build it with "
+                    "cmarl_envs.make('traffic_net', net_file=..., route_file=...), not a grid preset)"
+                )
+            if route_file is None:
+                raise ValueError("net_file needs its demand: give route_file= (a SUMO .rou.xml) too")
+            self.rows = self.cols = None
+            self.network = read_network(os.fspath(net_file))
+        else:
+            rows, cols = (4 if rows is None else rows), (4 if cols is None else cols)
+            if rows > 10 or cols > 26:
+                raise ValueError(f"a {rows}x{cols} grid: netgenerate names support up to 10 rows and 26 columns")
+            self.rows, self.cols = rows, cols
+            self.network = grid_network(
+                rows,
+                cols,
+                200.0 if block_length is None else block_length,
+                2 if lanes is None else lanes,
+                0 if turn_lanes is None else turn_lanes,
+                turn_lane_length,
+            )
+        if route_file is not None:
+            route_file = os.fspath(route_file)
+            if not os.path.exists(route_file):
+                raise FileNotFoundError(f"route_file {route_file!r} does not exist")
+            self.routes: GridRoutes | None = None
+            self.route_file = route_file
+            self.features = ROUTE_FILE_FEATURES
+        else:
+            self.routes = _expand_split_edges(grid_routes(self.rows, self.cols), self.network)
+            self.route_file = self._route_file()
+            self.features = CONTEXT_FEATURES
+        self.signals = self.network.signals
+        self.tls_ids = [s.id for s in self.signals]
+        self._index_lanes()
+
+        self.sim: _sumo.Simulation | None = None
+        self._finalizer = None
+        self.metrics = EpisodeMetrics(self.n_agents)
+        self.context: dict[str, Any] = {}
+        self.arrivals: Arrivals | None = None
+        self.seed = SUMO_DEFAULT_SEED
+        self.horizon_steps = self.default_max_cycles
+        self._reset_signals()
+
+    @staticmethod
+    def _check_arguments(
+        backend: str,
+        reward: str,
+        on_teleport: str,
+        time_to_teleport: float,
+        delta_time: int,
+        yellow_time: int,
+        min_green: int,
+    ) -> None:
         if backend not in _sumo.BACKENDS:
             raise ValueError(f"backend={backend!r}: expected one of {_sumo.BACKENDS}")
+        if reward not in REWARDS:
+            raise ValueError(f"reward={reward!r}: expected one of {REWARDS}")
+        if on_teleport not in ("raise", "count"):
+            raise ValueError(f"on_teleport={on_teleport!r}: expected 'raise' or 'count'")
+        if not (time_to_teleport == -1 or time_to_teleport > 0):
+            raise ValueError(f"time_to_teleport={time_to_teleport!r}: expected -1 (never) or a positive time in s")
         for key, value in (("delta_time", delta_time), ("yellow_time", yellow_time), ("min_green", min_green)):
             if int(value) != value or value < 1:
                 raise ValueError(f"{key}={value!r}: expected a positive whole number of seconds")
         if yellow_time >= delta_time:
             raise ValueError(f"yellow_time={yellow_time} must be shorter than delta_time={delta_time}")
-        if rows > 10 or cols > 26:
-            raise ValueError(f"a {rows}x{cols} grid: netgenerate names support up to 10 rows and 26 columns")
-        self.rows, self.cols = rows, cols
-        self.delta_time, self.yellow_time, self.min_green = int(delta_time), int(yellow_time), int(min_green)
-        self.backend = backend
-        self.network = grid_network(rows, cols, block_length, lanes)
-        self.routes = grid_routes(rows, cols)
-        self.route_file = self._route_file()
-        self.signals = self.network.signals
-        self.tls_ids = [s.id for s in self.signals]
-        self.features = CONTEXT_FEATURES
 
-        n = self.n_agents = len(self.signals)
-        self.n_greens = np.array([len(s.greens) for s in self.signals])
+    def _index_lanes(self) -> None:
+        """Index arrays over the tracked lanes: every incoming lane, then outgoing-only lanes."""
+        signals = self.signals
+        n = self.n_agents = len(signals)
+        self.n_greens = np.array([len(s.greens) for s in signals])
         G = self.n_actions = int(self.n_greens.max())
-        L = max(len(s.lanes) for s in self.signals)
-        self.n_lanes_max = L
+        L = self.n_lanes_max = max(len(s.lanes) for s in signals)
         self.obs_dim = G + 1 + 2 * L
         self.state_dim = n * self.obs_dim + 1
-        all_lanes = [lane for s in self.signals for lane in s.lanes]
-        self.all_lanes = all_lanes
-        # [n, L] index into all_lanes (padding points at a zero-capacity dummy, -1)
+        #: every signal's incoming lanes, signal after signal (the first tracked lanes).
+        self.all_lanes = [lane for s in signals for lane in s.lanes]
+        seen = set(self.all_lanes)
+        self.out_only_lanes = list(dict.fromkeys(x for s in signals for x in s.out_lanes if x not in seen))
+        #: the lanes the simulation counts vehicles on, in this order.
+        self.tracked_lanes = self.all_lanes + self.out_only_lanes
+        position = {}
+        for k, lane in enumerate(self.tracked_lanes):
+            position.setdefault(lane, k)
+        lengths = {}
+        for s in signals:
+            lengths.update(zip(s.lanes, s.lane_lengths))
+            lengths.update(zip(s.out_lanes, s.out_lane_lengths))
+        self.capacity = np.maximum(np.array([lengths[x] for x in self.tracked_lanes]) / VEHICLE_SPACE, 1.0)
+        # [n, L] index into tracked_lanes (padding -1)
         self.lane_index = np.full((n, L), -1)
         k = 0
-        for i, s in enumerate(self.signals):
+        for i, s in enumerate(signals):
             self.lane_index[i, : len(s.lanes)] = np.arange(k, k + len(s.lanes))
             k += len(s.lanes)
         self.lane_real = self.lane_index >= 0
-        lengths = np.array([x for s in self.signals for x in s.lane_lengths])
-        self.capacity = np.maximum(lengths / VEHICLE_SPACE, 1.0)
-        self.horizon_steps = self.default_max_cycles
-
-        self.sim: _sumo.Simulation | None = None
-        self._finalizer = None
-        self.metrics = EpisodeMetrics(n)
-        self.context: dict[str, Any] = {}
-        self.arrivals: Arrivals | None = None
-        self._reset_signals()
+        self._lane_idx = np.where(self.lane_real, self.lane_index, 0)
+        self._lane_cap = self.capacity[self._lane_idx]
+        # links: [n, K] incoming / outgoing tracked-lane index; greens: [n, G, K] the link is green
+        K = max(max(k for _, _, k in s.links) + 1 for s in signals)
+        self.link_in, self.link_out = np.zeros((n, K), np.int64), np.zeros((n, K), np.int64)
+        self.link_real = np.zeros((n, K), bool)
+        self.green_links = np.zeros((n, G, K), bool)
+        for i, s in enumerate(signals):
+            for a, b, k in s.links:
+                self.link_in[i, k], self.link_out[i, k], self.link_real[i, k] = position[a], position[b], True
+            for g, state in enumerate(s.greens):
+                self.green_links[i, g, : len(state)] = [c in "Gg" for c in state]
+        self.green_links &= self.link_real[:, None, :]
+        self.n_links = self.link_real.sum(1)
+        # waiting-time reward: incoming lane -> signal; capacity of each signal's incoming lanes
+        self.lane_signal = {lane: i for i, s in enumerate(signals) for lane in s.lanes}
+        self.signal_capacity = (self._lane_cap * self.lane_real).sum(1)
+        self._greens_mask = (np.arange(G)[None] < self.n_greens[:, None]).astype(np.int8)
+        self._yellows: dict[tuple[int, int, int], str] = {}
 
     def _route_file(self) -> str:
         path = Path(self.network.net_file).with_suffix("").with_suffix(".rou.xml")
@@ -220,7 +371,15 @@ class TrafficGridTask(BatchedTask):
         self.next_vehicle = 0
         self.density = np.zeros((n, L))
         self.queue = np.zeros((n, L))
+        self.vehicles = np.zeros(len(self.tracked_lanes))  # last counts on the tracked lanes
+        self.halting = np.zeros(len(self.tracked_lanes))
+        self.waiting = np.zeros(n)  # W per signal ("wait" reward)
+        self._vehicle_lane_wait: dict[str, dict[str, float]] = {}
         self._reward = np.zeros(1)
+        self._individual = np.zeros((1, n))
+        self.teleports = 0
+        self.broken = ""  # the error that ended this episode, if one did
+        self._mask: NDArray[np.int8] | None = None
         self.metrics.reset()
 
     # ------------------------------------------------------------------ episode
@@ -232,45 +391,77 @@ class TrafficGridTask(BatchedTask):
     def reset_envs(self, env_ids: NDArray[np.int64], contexts: list[dict[str, Any]]) -> None:
         ctx = contexts[0]
         self.context = dict(ctx)
-        self.seed = context_seed(ctx)
-        self.arrivals = sample_arrivals(
-            self.routes,
-            np.random.default_rng(self.seed),
-            float(self.horizon_seconds),
-            ctx["arrival_rate"],
-            ctx["heavy_share"],
-            ctx["left_turn"],
-            ctx["right_turn"],
-            ctx["switch_time"] * self.horizon_seconds,
-        )
+        if self.routes is None:
+            self.seed = int(ctx["sumo_seed"])
+        else:
+            self.seed = context_seed(ctx)
+            self.arrivals = sample_arrivals(
+                self.routes,
+                np.random.default_rng(self.seed),
+                float(self.horizon_seconds),
+                ctx["arrival_rate"],
+                ctx["heavy_share"],
+                ctx["left_turn"],
+                ctx["right_turn"],
+                ctx["switch_time"] * self.horizon_seconds,
+            )
         self._reset_signals()
+
+    def _describe(self) -> str:
+        where = f"{self.rows}x{self.cols} grid" if self.rows is not None else f"net {self.network.net_file}"
+        backend = self.sim.backend if self.sim is not None else self.backend
+        return f"traffic env ({where}, route file {self.route_file}, {backend} backend)"
+
+    def _fail(self, doing: str, error: BaseException) -> None:
+        """Close the simulation (its state is unknown) and raise a :class:`SumoError`."""
+        message = f"{self._describe()}: SUMO failed while {doing}: {error}"
+        if self.sim is not None and self.sim.error_output():
+            message += f" (sumo said: {self.sim.error_output()})"
+        self.close()
+        self.broken = message
+        raise _sumo.SumoError(message) from error
 
     def _load(self) -> None:
         if self.sim is None:
-            self.sim = _sumo.open_simulation(self.backend, self.all_lanes)
+            self.sim = _sumo.open_simulation(self.backend, self.tracked_lanes)
             self._finalizer = _sumo.release_on_collect(self, self.sim)
-        options = ["-n", self.network.net_file, "-r", self.route_file, "--seed", str(self.seed), *_sumo.BASE_OPTIONS]
-        self.sim.load(options)
-        self.sim.set_states(self.tls_ids, [s.greens[0] for s in self.signals])
+        options = ["-n", self.network.net_file, "-r", self.route_file, "--seed", str(self.seed)]
+        options += ["--time-to-teleport", f"{self.time_to_teleport:g}", *_sumo.BASE_OPTIONS]
+        try:
+            self.sim.load(options)
+            self.sim.set_states(self.tls_ids, [s.greens[0] for s in self.signals])
+        except (_sumo.SumoError, *_sumo.SUMO_ERRORS) as e:  # SumoError: a sumo subprocess that did not start
+            self._fail("loading the episode", e)
         self.loaded = True
 
     def step(self, actions: NDArray[Any]) -> None:
+        if self.broken:
+            raise _sumo.SumoError(f"this episode ended in an error; call reset() first ({self.broken})")
         if not self.loaded:
             self._load()
-        sim, arr = self.sim, self.arrivals
-        a = np.asarray(actions[0], np.int64)
+        try:
+            self._advance(np.asarray(actions[0], np.int64))
+        except _sumo.SUMO_ERRORS as e:
+            self._fail(f"stepping from t={self.time} s", e)
+        if self.time_to_teleport > 0:
+            self._check_teleports()
+
+    def _advance(self, a: NDArray[np.int64]) -> None:
+        sim = self.sim
         t0, t1 = self.time, self.time + self.delta_time
-        stop = int(np.searchsorted(arr.depart, t1, side="left"))
-        k = np.arange(self.next_vehicle, stop)
-        if len(k):
-            sim.add_vehicles(
-                [f"v{j}" for j in k], [self.routes.route_ids[r] for r in arr.route[k]], arr.depart[k].tolist()
-            )
-        self.next_vehicle = stop
+        if self.routes is not None:
+            arr = self.arrivals
+            stop = int(np.searchsorted(arr.depart, t1, side="left"))
+            k = np.arange(self.next_vehicle, stop)
+            if len(k):
+                sim.add_vehicles(
+                    [f"v{j}" for j in k], [self.routes.route_ids[r] for r in arr.route[k]], arr.depart[k].tolist()
+                )
+            self.next_vehicle = stop
         switch = np.flatnonzero(a != self.green)
         if len(switch):
             ids = [self.tls_ids[i] for i in switch]
-            sim.set_states(ids, [self.signals[i].yellow(self.green[i], a[i]) for i in switch])
+            sim.set_states(ids, [self._yellow(i, self.green[i], a[i]) for i in switch])
             sim.run_until(t0 + self.yellow_time)
             sim.set_states(ids, [self.signals[i].greens[a[i]] for i in switch])
         sim.run_until(t1)
@@ -278,13 +469,72 @@ class TrafficGridTask(BatchedTask):
         self.green_elapsed = np.where(changed, self.delta_time - self.yellow_time, self.green_elapsed + self.delta_time)
         self.green = a
         self.time = t1
+        self._mask = None
         veh, halt = sim.lane_counts()
-        idx = np.where(self.lane_real, self.lane_index, 0)
-        cap = self.capacity[idx]
-        self.density = np.where(self.lane_real, np.minimum(veh[idx] / cap, 1.0), 0.0)
-        self.queue = np.where(self.lane_real, np.minimum(halt[idx] / cap, 1.0), 0.0)
-        self._reward = np.array([-self.queue[self.lane_real].mean()])
-        self.metrics.add_queue(float(halt.sum()))
+        self.vehicles, self.halting = veh, halt
+        idx, real, cap = self._lane_idx, self.lane_real, self._lane_cap
+        self.density = np.where(real, np.minimum(veh[idx] / cap, 1.0), 0.0)
+        self.queue = np.where(real, np.minimum(halt[idx] / cap, 1.0), 0.0)
+        n_in = len(self.all_lanes)
+        self.metrics.add_queue(float(halt[:n_in].sum()))
+        if self.reward_name == "queue":
+            own = (self.queue * real).sum(1) / real.sum(1)
+            self._individual = -own[None]
+            self._reward = np.array([-self.queue[real].mean()])
+        elif self.reward_name == "pressure":
+            rho = np.minimum(veh / self.capacity, 1.0)
+            link = np.where(self.link_real, rho[self.link_in] - rho[self.link_out], 0.0)
+            own = -np.abs(link.sum(1)) / self.n_links
+            self._individual = own[None]
+            self._reward = np.array([own.mean()])
+        else:
+            before = self.waiting
+            self.waiting = self._accumulated_waiting(sim.vehicle_waiting())
+            scale = self.delta_time * self.signal_capacity
+            self._individual = ((before - self.waiting) / scale)[None]
+            self._reward = np.array([(before.sum() - self.waiting.sum()) / scale.sum()])
+
+    def _accumulated_waiting(self, results: dict[str, dict[int, Any]]) -> NDArray[np.float64]:
+        """W per signal: the waiting time each vehicle on its incoming lanes accumulated on that lane.
+
+        A vehicle's accumulated waiting time is apportioned to the lanes it waited on (as
+        sumo-rl does), so waiting at an earlier signal is not counted again at the next.
+        """
+        lane_var, wait_var = _sumo._VEHICLE_VARS
+        old, new = self._vehicle_lane_wait, {}
+        signal_of = self.lane_signal
+        w = np.zeros(self.n_agents)
+        for v, r in results.items():
+            shares = old.get(v)
+            if shares is None:
+                shares = {}
+            new[v] = shares
+            lane = r[lane_var]
+            i = signal_of.get(lane)
+            if i is None:
+                continue
+            share = r[wait_var] - (sum(shares.values()) - shares.get(lane, 0.0))
+            shares[lane] = share
+            w[i] += share
+        self._vehicle_lane_wait = new
+        return w
+
+    def _check_teleports(self) -> None:
+        try:
+            total = self.sim.teleports()
+        except _sumo.SUMO_ERRORS as e:
+            self._fail("reading the teleport count", e)
+        new, self.teleports = total - self.teleports, total
+        self.metrics.teleports = total
+        if new and self.on_teleport == "raise":
+            message = (
+                f"{self._describe()}: {new} vehicle(s) teleported between t={self.time - self.delta_time} "
+                f"and t={self.time} s (time_to_teleport={self.time_to_teleport:g} s): the network jammed. "
+                "Pass on_teleport='count' to count teleports in the metrics instead, or "
+                "time_to_teleport=-1 to never teleport"
+            )
+            self.broken = message
+            raise _sumo.TeleportError(message)
 
     # -------------------------------------------------------------- observation
     def observations(self) -> NDArray[np.float32]:
@@ -304,24 +554,46 @@ class TrafficGridTask(BatchedTask):
         return self._reward
 
     def individual_reward(self) -> NDArray[np.float64]:
-        own = (self.queue * self.lane_real).sum(1) / self.lane_real.sum(1)
-        return -own[None]
+        return self._individual
 
     def terminated(self) -> NDArray[np.bool_]:
         return np.zeros(1, bool)
 
     def action_mask(self) -> NDArray[np.int8]:
-        G = self.n_actions
-        mask = (np.arange(G)[None] < self.n_greens[:, None]).astype(np.int8)
-        held = self.green_elapsed < self.min_green
-        mask[held] = 0
-        mask[held, self.green[held]] = 1
-        return mask[None]
+        if self._mask is None:  # once per step (the engine, the infos and controllers all ask)
+            mask = self._greens_mask.copy()
+            held = self.green_elapsed < self.min_green
+            mask[held] = 0
+            mask[held, self.green[held]] = 1
+            self._mask = mask[None]
+        return self._mask.copy()
+
+    def _yellow(self, i: int, g: int, h: int) -> str:
+        """Signal ``i``'s transition state from green ``g`` to green ``h`` (cached)."""
+        key = (i, int(g), int(h))
+        state = self._yellows.get(key)
+        if state is None:
+            state = self._yellows[key] = self.signals[i].yellow(int(g), int(h))
+        return state
+
+    def green_pressure(self) -> NDArray[np.float64]:
+        """``[n, G]`` max-pressure of each green: sum over its green links of (incoming - outgoing
+        lane vehicles), from the last step's counts; ``-inf`` for padded greens."""
+        veh = self.vehicles
+        link = np.where(self.link_real, veh[self.link_in] - veh[self.link_out], 0.0)
+        out = (self.green_links * link[:, None, :]).sum(2)
+        out[np.arange(self.n_actions)[None] >= self.n_greens[:, None]] = -np.inf
+        return out
 
     def episode_stats(self, b: int) -> dict[str, Any]:
-        return self.metrics.summary(self.sim if self.loaded else None)
+        try:
+            return self.metrics.summary(self.sim if self.loaded else None)
+        except _sumo.SUMO_ERRORS as e:
+            self._fail("reading the episode metrics", e)
 
-    def schedule(self, context: dict[str, Any]) -> list[dict[str, Any]]:
+    def schedule(self, context: dict[str, Any]) -> list[dict[str, Any]] | None:
+        if self.routes is None:
+            return None
         evening = int(round(context["switch_time"] * self.horizon_steps))
         return [{"name": "morning", "start": 0}, {"name": "evening", "start": evening}]
 
@@ -332,6 +604,7 @@ class TrafficGridTask(BatchedTask):
         pts = np.array([p for _, a, z in self.network.edges for p in (a, z)])
         lo, hi = pts.min(0), pts.max(0)
         canvas = Canvas(extent=float((hi - lo).max()) / 2 * 1.05, center=tuple((lo + hi) / 2))
+        starts = {e: a for e, a, _ in self.network.edges}
         for _, a, z in self.network.edges:
             canvas.segment(a, z, 8.0, (170, 170, 170))
         for i, s in enumerate(self.signals):
@@ -339,8 +612,7 @@ class TrafficGridTask(BatchedTask):
                 q = self.queue[i, j]
                 if q <= 0:
                     continue
-                edge = lane.rsplit("_", 1)[0]
-                start = next(a for e, a, _ in self.network.edges if e == edge)
+                start = starts[lane.rsplit("_", 1)[0]]
                 end = np.asarray(s.xy)
                 tail = end + (np.asarray(start) - end) * q
                 canvas.segment(end, tail, 6.0, (210, 40, 40))
@@ -365,4 +637,5 @@ class TrafficGridEnv(CMARLParallelEnv):
         super().__init__(**kwargs)
         task = self.task
         task.horizon_steps = self.max_cycles  # the demand and the switch span the episode
-        self.metadata = {**type(self).metadata, "name": f"traffic_grid{task.rows}x{task.cols}_v0"}
+        name = f"traffic_grid{task.rows}x{task.cols}_v0" if task.rows is not None else "traffic_net_v0"
+        self.metadata = {**type(self).metadata, "name": name}

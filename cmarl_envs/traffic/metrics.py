@@ -12,7 +12,9 @@ Benchmarks define these differently (see ``docs/traffic.md``); ours are:
 * ``travel_time_with_unfinished``: CityFlow's average travel time: finished durations and,
   for vehicles still in the network, the time since their departure, averaged together;
 * ``vehicles_in_network``: vehicles still driving at the end; ``vehicles_waiting_to_enter``:
-  vehicles due to depart that SUMO could not insert yet; ``finished_trips``; ``departed``.
+  vehicles due to depart that SUMO could not insert yet; ``finished_trips``; ``departed``;
+* ``teleports``: vehicles SUMO teleported so far (0 unless ``time_to_teleport`` is set
+  and ``on_teleport="count"``: by default a teleport raises).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ METRIC_NAMES = (
     "departed",
     "vehicles_in_network",
     "vehicles_waiting_to_enter",
+    "teleports",
 )
 
 
@@ -48,6 +51,7 @@ class EpisodeMetrics:
         """Forget the episode so far."""
         self.queue_sum = 0.0
         self.samples = 0
+        self.teleports = 0
 
     def add_queue(self, total_halting: float) -> None:
         """Record one decision step's total halting vehicles."""
@@ -57,7 +61,7 @@ class EpisodeMetrics:
     def summary(self, sim: Simulation | None) -> dict[str, Any]:
         """The metrics of the episode so far (all zero before its first step)."""
         if sim is None or not sim.started or self.samples == 0:
-            counts = ("finished_trips", "departed", "vehicles_in_network", "vehicles_waiting_to_enter")
+            counts = ("finished_trips", "departed", "vehicles_in_network", "vehicles_waiting_to_enter", "teleports")
             return {k: 0 if k in counts else 0.0 for k in METRIC_NAMES}
         trips = sim.trip_stats()
         finished = int(trips["count"])
@@ -76,4 +80,5 @@ class EpisodeMetrics:
             "departed": total,
             "vehicles_in_network": len(running),
             "vehicles_waiting_to_enter": sim.pending_count(),
+            "teleports": self.teleports,
         }

@@ -1,8 +1,9 @@
 """SUMO networks: synthetic grids from ``netgenerate``, cached, and what a task reads from them.
 
-:func:`grid_network` writes ``grid_<rows>x<cols>_<length>m_<lanes>l.net.xml`` under the
-cache folder (``$CMARL_CACHE/traffic``, else ``~/.cache/cmarl/traffic``) on first use and
-reuses it afterwards. Every junction is a traffic light (``-j traffic_light``:
+:func:`grid_network` writes ``grid_<rows>x<cols>_<length>m_<lanes>l[_<k>t<len>m].net.xml``
+under the cache folder (``$CMARL_CACHE/traffic``, else ``~/.cache/cmarl/traffic``) on
+first use and reuses it afterwards (the ``_<k>t<len>m`` part for ``turn_lanes=k``
+dedicated left-turn lanes of ``len`` metres). Every junction is a traffic light (``-j traffic_light``:
 ``--tls.guess`` builds none on small grids) and every junction has four approaches
 (``--grid.attach-length``: a fringe road with a dead end behind each border junction).
 
@@ -33,6 +34,10 @@ class Signal:
     :param lane_lengths: their lengths, metres.
     :param greens: the green link states of the net's program (states with no yellow,
         not all red), in program order; ``action k`` selects ``greens[k]``.
+    :param links: the controlled links ``(incoming lane, outgoing lane, link index)``, by
+        link index; character ``k`` of a state is the signal of link index ``k``.
+    :param out_lanes: the outgoing lanes of the links, in order of first appearance.
+    :param out_lane_lengths: their lengths, metres.
     """
 
     id: str
@@ -40,6 +45,9 @@ class Signal:
     lanes: tuple[str, ...]
     lane_lengths: tuple[float, ...]
     greens: tuple[str, ...]
+    links: tuple[tuple[str, str, int], ...] = ()
+    out_lanes: tuple[str, ...] = ()
+    out_lane_lengths: tuple[float, ...] = ()
 
     def yellow(self, i: int, j: int) -> str:
         """The transition state from green ``i`` to green ``j``: links losing their green turn yellow."""
@@ -68,22 +76,50 @@ def cache_dir() -> Path:
     return base / "traffic"
 
 
-def grid_network(rows: int, cols: int, length: float = 200.0, lanes: int = 2) -> Network:
-    """The ``rows`` x ``cols`` grid with ``length``-metre blocks and ``lanes`` lanes per approach."""
-    for name, value, least in (("rows", rows, 1), ("cols", cols, 1), ("lanes", lanes, 1)):
+def grid_network(
+    rows: int,
+    cols: int,
+    length: float = 200.0,
+    lanes: int = 2,
+    turn_lanes: int = 0,
+    turn_lane_length: float | None = None,
+) -> Network:
+    """The ``rows`` x ``cols`` grid with ``length``-metre blocks and ``lanes`` lanes per approach.
+
+    :param turn_lanes: dedicated left-turn lanes added on every approach (``netgenerate
+        --turn-lanes``); the signals then get protected-left greens (4 greens instead of 2).
+    :param turn_lane_length: their length, metres; ``None`` (default) for the whole block,
+        which keeps one edge per block. A shorter length splits each approach into an
+        upstream edge and a wider ``<edge>.<offset>`` edge of that length by the junction
+        (the signal's incoming lanes are then those of the short edge).
+    """
+    for name, value, least in (
+        ("rows", rows, 1),
+        ("cols", cols, 1),
+        ("lanes", lanes, 1),
+        ("turn_lanes", turn_lanes, 0),
+    ):
         if int(value) != value or value < least:
             raise ValueError(f"{name}={value!r}: expected an integer >= {least}")
     if rows * cols < 2:
         raise ValueError(f"a {rows}x{cols} grid has one signal: expected at least 2")
     if not 50.0 <= length <= 2000.0:
         raise ValueError(f"block length={length!r}: expected 50 to 2000 metres")
-    path = cache_dir() / f"grid_{rows}x{cols}_{length:g}m_{lanes}l.net.xml"
+    turn = ""
+    if turn_lanes:
+        turn_lane_length = length if turn_lane_length is None else float(turn_lane_length)
+        if not 5.0 <= turn_lane_length <= length:
+            raise ValueError(f"turn_lane_length={turn_lane_length!r}: expected 5 to {length:g} metres (the block)")
+        turn = f"_{turn_lanes}t{turn_lane_length:g}m"
+    path = cache_dir() / f"grid_{rows}x{cols}_{length:g}m_{lanes}l{turn}.net.xml"
     if not path.exists():
-        _netgenerate(path, rows, cols, length, lanes)
+        _netgenerate(path, rows, cols, length, lanes, turn_lanes, turn_lane_length)
     return read_network(str(path))
 
 
-def _netgenerate(path: Path, rows: int, cols: int, length: float, lanes: int) -> None:
+def _netgenerate(
+    path: Path, rows: int, cols: int, length: float, lanes: int, turn_lanes: int = 0, turn_length: float | None = None
+) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     cmd = [
         netgenerate_binary(),
@@ -107,6 +143,10 @@ def _netgenerate(path: Path, rows: int, cols: int, length: float, lanes: int) ->
         "--no-warnings",
         "true",
     ]
+    if turn_lanes:
+        # --tls.left-green.time gives the programs their protected-left phases
+        cmd += ["--turn-lanes", str(turn_lanes), "--turn-lanes.length", f"{turn_length:g}"]
+        cmd += ["--tls.left-green.time", "10"]
     # Write to a temporary name, then rename: concurrent first uses never see half a file.
     fd, tmp = tempfile.mkstemp(suffix=".net.xml", dir=path.parent)
     os.close(fd)
@@ -121,32 +161,92 @@ def _netgenerate(path: Path, rows: int, cols: int, length: float, lanes: int) ->
 
 
 def read_network(net_file: str) -> Network:
-    """The signals (with incoming lanes and green phases) and edges of a SUMO network file."""
-    root = ET.parse(net_file).getroot()
+    """The signals (incoming lanes, links, outgoing lanes, green phases) and edges of a net file.
+
+    A signal is a ``tlLogic`` (its first program) with controlled links; its greens are the
+    program's states with no yellow that are not all red, de-duplicated, in program order.
+    """
+    if not os.path.exists(net_file):
+        raise FileNotFoundError(f"net_file {net_file!r} does not exist")
+    try:
+        root = ET.parse(net_file).getroot()
+    except ET.ParseError as e:
+        raise ValueError(f"net_file {net_file!r} is not valid XML: {e}") from None
     junctions = {j.get("id"): (float(j.get("x")), float(j.get("y"))) for j in root.iter("junction")}
-    lane_length, edges = {}, []
+    lane_length, edges, edge_to = {}, [], {}
     for e in root.iter("edge"):
-        if e.get("function") == "internal":
-            continue
-        edges.append((e.get("id"), junctions[e.get("from")], junctions[e.get("to")]))
         for lane in e.iter("lane"):
             lane_length[lane.get("id")] = float(lane.get("length"))
-    links: dict[str, dict[int, str]] = {}
+        if e.get("function") in ("internal", "crossing", "walkingarea") or e.get("from") is None:
+            continue
+        edges.append((e.get("id"), junctions[e.get("from")], junctions[e.get("to")]))
+        edge_to[e.get("id")] = e.get("to")
+    links: dict[str, dict[int, tuple[str, str]]] = {}
     for c in root.iter("connection"):
         tl = c.get("tl")
         if tl is not None:
-            links.setdefault(tl, {})[int(c.get("linkIndex"))] = f"{c.get('from')}_{c.get('fromLane')}"
-    signals = []
+            pair = (f"{c.get('from')}_{c.get('fromLane')}", f"{c.get('to')}_{c.get('toLane')}")
+            links.setdefault(tl, {})[int(c.get("linkIndex"))] = pair
+    signals, seen = [], set()
     for logic in root.iter("tlLogic"):
         tls = logic.get("id")
-        if tls not in links:
-            continue
+        if tls not in links or tls in seen:
+            continue  # no controlled links, or a second program of the same signal
+        seen.add(tls)
         states = [p.get("state") for p in logic.iter("phase")]
-        greens = tuple(s for s in states if "y" not in s.lower() and set(s) - set("rs"))
-        lanes = tuple(dict.fromkeys(links[tls][k] for k in sorted(links[tls])))
+        greens = tuple(dict.fromkeys(s for s in states if "y" not in s.lower() and set(s) - set("rs")))
+        if not greens:
+            raise ValueError(f"{net_file}: traffic light {tls!r} has no green phase in its program")
+        mine = links[tls]
+        lanes = tuple(dict.fromkeys(mine[k][0] for k in sorted(mine)))
+        outs = tuple(dict.fromkeys(mine[k][1] for k in sorted(mine)))
+        if tls in junctions:
+            xy = junctions[tls]
+        else:  # a signal joining several junctions: the centre of the junctions it controls
+            ends = {edge_to[e] for e in (lane.rsplit("_", 1)[0] for lane in lanes) if e in edge_to}
+            pts = [junctions[j] for j in ends]
+            xy = (sum(p[0] for p in pts) / len(pts), sum(p[1] for p in pts) / len(pts))
         signals.append(
-            Signal(tls, junctions[tls], lanes, tuple(lane_length[x] for x in lanes), tuple(dict.fromkeys(greens)))
+            Signal(
+                tls,
+                xy,
+                lanes,
+                tuple(lane_length[x] for x in lanes),
+                greens,
+                tuple((a, b, k) for k, (a, b) in sorted(mine.items())),
+                outs,
+                tuple(lane_length[x] for x in outs),
+            )
         )
     if not signals:
         raise ValueError(f"{net_file}: no traffic light with controlled links")
     return Network(net_file, tuple(sorted(signals, key=lambda s: s.id)), tuple(edges))
+
+
+def demo_scenario() -> tuple[str, str]:
+    """``(net_file, route_file)`` of ``traffic_net``'s default: the 4x4 grid with fixed flows.
+
+    The route file (cached beside the grid as ``<grid>.flows.rou.xml``) holds one Poisson
+    flow (``period="exp(...)"``) per boundary entry and exit on the opposite side, 100
+    vehicles/h per entry in all, for 3,600 s, routed by SUMO at insertion.
+    """
+    net = grid_network(4, 4)
+    path = Path(net.net_file).with_suffix("").with_suffix(".flows.rou.xml")
+    if not path.exists():
+        lines = ["<routes>"]
+        entries = [(f"bottom{c}", f"top{c}") for c in range(4)] + [(f"left{r}", f"right{r}") for r in range(4)]
+        entries += [(b, a) for a, b in entries]
+        edges = {e for e, _, _ in net.edges}
+        for origin, exit_node in entries:
+            first = next(e for e in edges if e.startswith(origin) and not e.endswith(origin))
+            last = next(e for e in edges if e.endswith(exit_node) and not e.startswith(exit_node))
+            lines.append(
+                f'    <flow id="{origin}_{exit_node}" from="{first}" to="{last}" begin="0" end="3600" '
+                f'period="exp({100 / 3600:.6f})" departLane="best" departSpeed="max"/>'
+            )
+        lines.append("</routes>")
+        fd, tmp = tempfile.mkstemp(suffix=".rou.xml", dir=path.parent)
+        os.close(fd)
+        Path(tmp).write_text("\n".join(lines) + "\n")
+        os.replace(tmp, path)
+    return net.net_file, str(path)

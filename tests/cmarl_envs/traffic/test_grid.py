@@ -140,7 +140,7 @@ def test_morning_evening_switch_moves_flow_to_the_other_axis():
     phases, flows = [], {"morning": [], "evening": []}
     while env.agents:  # alternate the greens every 20 s, as a fixed-time plan
         _, _, _, _, infos = env.step({a: env.num_steps // 4 % 2 for a in env.agents})
-        veh, _ = env.task.sim.lane_counts()
+        veh = env.task.sim.lane_counts()[0][: len(env.task.all_lanes)]  # incoming lanes come first
         phase = infos["agent_0"]["context_phase"]
         phases.append(phase)
         flows[phase].append((veh[ns_lane].sum(), veh[~ns_lane].sum()))
@@ -289,3 +289,42 @@ def test_async_vector_env_matches_envs_run_one_after_another():
             assert rew == parallel_rewards[t][i]
         assert {k: info["episode"][k] for k in parallel_metrics} == {k: v[i] for k, v in parallel_metrics.items()}
         env.close()
+
+
+@pytest.mark.parametrize("turn_lane_length", [None, 60.0])
+def test_turn_lanes_give_protected_lefts(tmp_path, monkeypatch, turn_lane_length):
+    monkeypatch.setenv("CMARL_CACHE", str(tmp_path))
+    from cmarl_envs.traffic.baselines import RandomController
+
+    kw = {"rows": 2, "cols": 3, "turn_lanes": 1, "turn_lane_length": turn_lane_length}
+    env = cmarl_envs.make("traffic_grid3x4", **kw, max_cycles=80, permute_agents=False)
+    suffix = "200m" if turn_lane_length is None else "60m"
+    assert (tmp_path / "traffic" / f"grid_2x3_200m_2l_1t{suffix}.net.xml").exists()
+    task = env.task
+    # 3 lanes per approach (the left one only turns left); 4 greens: through and protected left per axis
+    assert env.n_actions == 4 and task.n_lanes_max == 12 and env.obs_dim == 4 + 1 + 24
+    # netgenerate gives most signals a protected left per axis (4 greens), some only on one axis (3)
+    four = 0
+    for s in task.signals:
+        assert len(s.greens) in (3, 4) and len(s.lanes) == 12
+        lefts = {k for a, _, k in s.links if a.endswith("_2")}  # links from the left-turn lanes
+        protected = [
+            g
+            for g in s.greens
+            if "G" in {g[k] for k in lefts} and {g[k] for k in range(len(g)) if k not in lefts} == {"r"}
+        ]
+        assert len(protected) == len(s.greens) - 2, "the extra greens are protected lefts"
+        four += len(s.greens) == 4
+    assert four >= 2
+    mask = task.action_mask()[0]
+    assert (mask[:, 3] == (task.n_greens == 4)).all(), "a missing green is masked"
+    if turn_lane_length is not None:
+        assert all(".140.00_" in lane for lane in task.all_lanes), "the signal sees the short widened edge"
+        assert all(len(e) == len(set(e)) for e in task.routes.edges)
+    ctrl = RandomController(env, seed=0)
+    obs, infos = env.reset(seed=0, options={"context": {**BASE, "left_turn": 0.3}})
+    while env.agents:
+        obs, _, _, _, infos = env.step(ctrl(obs, infos))
+    stats = infos["agent_0"]["episode"]
+    assert stats["finished_trips"] > 50 and stats["teleports"] == 0
+    env.close()
