@@ -6,7 +6,8 @@ first ``warmup`` steps fill the buffer past one batch (no timing); the timed par
 
     python benchmarks/training_throughput.py --env cmarl_envs/Balance-v0 --steps 20000
 
-Prints steps/s for each, the time of one bare update (``train()`` alone, best of 3), CAID's
+Prints the machine's load average (other jobs on the same cores slow both), steps/s for each,
+the time of one bare update (``train()`` alone, best of 3), CAID's
 wall-time ratio to QMIX (the issue's bar: <= 1.5), and the
 implied wall time of ``CAID(env).learn(1_000_000)`` (the bar: <= 30 minutes).
 """
@@ -14,6 +15,7 @@ implied wall time of ``CAID(env).learn(1_000_000)`` (the bar: <= 30 minutes).
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 
@@ -51,7 +53,9 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     device = torch.cuda.get_device_name() if torch.cuda.is_available() else platform.processor() or "cpu"
-    print(f"# {args.env}, {args.steps} timed steps after {args.warmup}, torch {torch.__version__}, {device}")
+    load = "/".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"# {args.env}, {args.steps} timed steps after {args.warmup}, torch {torch.__version__}, {device}, "
+          f"{args.threads} torch thread(s), {os.cpu_count()} cores, load average {load} (1/5/15 min)")  # fmt: skip
     results, bare = {}, {}
     for cls in (QMIX, CAID):
         sps, per_update, n, bare[cls.__name__] = measure(cls, args.env, args.warmup, args.steps, args.seed)
@@ -61,6 +65,7 @@ def main() -> None:
     ratio = results["QMIX"] / results["CAID"]
     print(f"CAID wall time / QMIX wall time: {ratio:.2f} (bar: <= 1.5); bare update: {bare['CAID'] / bare['QMIX']:.2f}")
     print(f"CAID learn(1_000_000) at this rate: {1_000_000 / results['CAID'] / 60:.1f} min (bar: <= 30)")
+    print("# load average at the end: " + "/".join(f"{x:.2f}" for x in os.getloadavg()))
 
 
 if __name__ == "__main__":

@@ -28,17 +28,20 @@ def _head_sum(d_model: int, n_heads: int, device: torch.device) -> torch.Tensor:
     return (torch.arange(d_model, device=device).unsqueeze(1) // dh == torch.arange(n_heads, device=device)).float()
 
 
-def _attend_one(mha: nn.MultiheadAttention, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+def _attend_one(
+    mha: nn.MultiheadAttention, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, g: torch.Tensor | None = None
+) -> torch.Tensor:
     """Attention of one query position, as broadcast products rather than many tiny matmuls.
 
     The per-head dot products are one ``[N L, D] @ [D, h]`` product with the head-sum matrix
     (faster on CPU than a reduction over ``dh`` or batched ``[1, dh] @ [dh, L]`` matmuls).
 
     :param q: ``[N, 1, D]``. :param k: ``[N, L, D]``. :param v: ``[N, L, D]``.
+    :param g: :func:`_head_sum` of this size, if already built.
     :return: ``mha``'s output ``[N, 1, D]``.
     """
     d = q.shape[-1]
-    g = _head_sum(d, mha.num_heads, q.device)  # [D, h]
+    g = _head_sum(d, mha.num_heads, q.device) if g is None else g  # [D, h]
     att = torch.softmax((q * k) @ (g / math.sqrt(d // mha.num_heads)), dim=1)  # [N, L, h]
     out = ((att @ g.T) * v).sum(dim=1, keepdim=True)  # [N, 1, D]
     return mha.out_proj(out)  # [N, 1, D]
@@ -64,20 +67,22 @@ class _CausalDecoderLayer(nn.Module):
         """:param x: the new position ``[N, 1, D]``. :param cache: this layer's keys and values (updated).
         :param memory: ``[N, M, D]``. :return: the new position's output ``[N, 1, D]``.
         """
-        k, v = _project_kv(self.self_attn, x)  # [N, 1, D] each
-        if not cache:
+        d = x.shape[-1]
+        sa = self.self_attn
+        if not cache:  # the first position: its own key and value only, and the memory's (kept for later positions)
             cache["mem_k"], cache["mem_v"] = _project_kv(self.cross_attn, memory)  # [N, M, D]
-            cache["k"], cache["v"] = k, v
-        else:
+            cache["k"], cache["v"] = _project_kv(sa, x)  # [N, 1, D] each
+            cache["g"] = _head_sum(d, sa.num_heads, x.device)  # built once per decoding (both attentions: same size)
+            # one position: the softmax is exactly 1, the output exactly its value
+            att_out = sa.out_proj(cache["v"])
+        else:  # query, key and value of the new position in one product
+            q, k, v = nn.functional.linear(x, sa.in_proj_weight, sa.in_proj_bias).split(d, dim=-1)  # [N, 1, D] each
             cache["k"] = torch.cat([cache["k"], k], dim=1)  # [N, a + 1, D]
             cache["v"] = torch.cat([cache["v"], v], dim=1)
-        if cache["k"].shape[1] == 1:  # one position: the softmax is exactly 1, the output exactly its value
-            att_out = self.self_attn.out_proj(cache["v"])
-        else:
-            att_out = _attend_one(self.self_attn, _project(self.self_attn, x, 0), cache["k"], cache["v"])
+            att_out = _attend_one(sa, q, cache["k"], cache["v"], cache["g"])
         x = self.norm1(x + att_out)
         q = _project(self.cross_attn, x, 0)
-        x = self.norm2(x + _attend_one(self.cross_attn, q, cache["mem_k"], cache["mem_v"]))
+        x = self.norm2(x + _attend_one(self.cross_attn, q, cache["mem_k"], cache["mem_v"], cache["g"]))
         return self.norm3(x + self.ff(x))
 
 
@@ -115,8 +120,9 @@ class AgentIdentityDecoder(nn.Module):
         caches: list[dict[str, torch.Tensor]] = [{} for _ in self.layers]
         previous = self.bos.expand(n_seq, -1)  # [N, D]: BOS, then the embedding of the last identity
         identities, probs = [], []
+        agent_tokens = memory[:, 1:].unbind(1)  # n x [N, D] (one backward op rather than one per agent)
         for a in range(n - 1):
-            h = (previous + memory[:, 1 + a]).unsqueeze(1)  # [N, 1, D]
+            h = (previous + agent_tokens[a]).unsqueeze(1)  # [N, 1, D]
             for layer, cache in zip(self.layers, caches):
                 h = layer(h, cache, memory)
             # Eqs. 3-4: softmax over the identities still free

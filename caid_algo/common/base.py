@@ -453,6 +453,13 @@ class ValueDecomposition:
     ) -> SelfVD:
         """Collect and train for ``total_timesteps`` env steps (all envs together).
 
+        With one env (``n_envs=1``) the episode in progress at ``total_timesteps`` is played to its
+        end, as PyMARL's runner collects whole episodes: ``num_timesteps`` may then exceed the
+        total by less than one episode (its L + 1 steps, the NEXT_STEP reset step included), and
+        a :meth:`save` after ``learn`` falls at an episode boundary, from which training resumes
+        exactly (an env whose episodes never end needs a time limit). With several envs ``learn``
+        stops at the total (their episodes are not aligned).
+
         :param callback: SB3 callback(s); one returning False stops training.
         :param log_interval: episodes between logger dumps.
         :param tb_log_name: tensorboard run name (default: the class name).
@@ -483,9 +490,18 @@ class ValueDecomposition:
             self._hidden = self.agent.init_hidden(b, n)
             self._last = torch.full((b, n), -1, dtype=torch.long, device=self.device)
         callback.on_rollout_start()
+        stepped = stopped = False
         while self.num_timesteps < total_timesteps:
+            stepped = True
             if not self._collect_step(callback, log_interval):
+                stopped = True
                 break
+        # one env: finish the episode in progress (as PyMARL's runner, which collects whole episodes), so that
+        # learn ends at an episode boundary, where save/load resumes exactly; num_timesteps overshoots by < L + 1
+        if stepped and not stopped and self.env.num_envs == 1:
+            while not self.runner._resetting.all():
+                if not self._collect_step(callback, log_interval):
+                    break
         callback.on_rollout_end()
         callback.on_training_end()
         return self
@@ -562,9 +578,11 @@ class ValueDecomposition:
     def save(self, path: str) -> None:
         """Write one zip: parameters, target copies, optimiser, counters, hyperparameters, versions and RNG states.
 
-        With ``n_envs=1`` a save at an episode boundary (``learn`` ended on the step that finished
-        an episode) resumes exactly: :meth:`load`, :meth:`load_replay_buffer` and
-        ``learn(..., reset_num_timesteps=False)`` continue as if training had never stopped.
+        With ``n_envs=1`` a save after :meth:`learn` (which then ends on the step that finishes an
+        episode) resumes exactly: :meth:`load`, :meth:`load_replay_buffer` and
+        ``learn(..., reset_num_timesteps=False)`` continue as if training had never stopped. A save
+        in the middle of an episode (a callback stopped ``learn``; several envs) resumes with a
+        freshly seeded reset instead.
         """
         path = str(path)
         if not path.endswith(".zip"):

@@ -164,24 +164,28 @@ def test_mismatched_env_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("cls", [CAID, QMIX])
-def test_resume_equals_unbroken_run(cls, tmp_path):
-    """learn(N) in one go == learn(N/2), save, load, learn(N/2) with one env and the same seed.
+@pytest.mark.parametrize(("first_steps", "total"), [(29, 58), (26, 52)])
+def test_resume_equals_unbroken_run(cls, first_steps, total, tmp_path):
+    """learn(total) in one go == learn(first_steps), save, load, learn(the rest) with one env and the same seed.
 
-    The game's episodes are 5 steps plus the NEXT_STEP reset step, so after 29 steps the
-    fifth episode has just ended: the save falls at an episode boundary (see docs/algorithm.md).
+    The game's episodes are 5 steps plus the NEXT_STEP reset step, so the k-th episode ends
+    at step 6k - 1. 29 is such a boundary; 26, 52 and 58 fall inside an episode, which ``learn``
+    plays to its end with one env (to 29, 53 and 59): the save then falls at a boundary.
     """
     kwargs = {"n_envs": 1, "batch_size": 2, "buffer_size": 8, "target_update_interval": 3, "seed": 4}
-    half = 29
     unbroken = cls(lambda: CoordinationGame(), **kwargs)
-    unbroken.learn(2 * half)
+    unbroken.learn(total)
+    end = -(-(total + 1) // 6) * 6 - 1  # the first episode end at or after total
+    assert unbroken.num_timesteps == end
     first = cls(lambda: CoordinationGame(), **kwargs)
-    first.learn(half)
+    first.learn(first_steps)
+    assert first.num_timesteps == 29  # the fifth episode's end
     first.save(tmp_path / "half")
     first.save_replay_buffer(tmp_path / "half.pkl")
     resumed = cls.load(tmp_path / "half.zip", env=lambda: CoordinationGame())
     resumed.load_replay_buffer(tmp_path / "half.pkl")
-    resumed.learn(half, reset_num_timesteps=False)
-    assert resumed.num_timesteps == unbroken.num_timesteps == 2 * half
+    resumed.learn(total - resumed.num_timesteps, reset_num_timesteps=False)
+    assert resumed.num_timesteps == unbroken.num_timesteps
     assert resumed.n_updates == unbroken.n_updates > first.n_updates > 0
     for k, v in unbroken.online.state_dict().items():
         torch.testing.assert_close(resumed.online.state_dict()[k], v, rtol=0, atol=0)
@@ -189,6 +193,14 @@ def test_resume_equals_unbroken_run(cls, tmp_path):
         torch.testing.assert_close(resumed.target.state_dict()[k], v, rtol=0, atol=0)
     assert len(resumed.replay_buffer) == len(unbroken.replay_buffer)
     np.testing.assert_array_equal(resumed.replay_buffer.sample(2).obs, unbroken.replay_buffer.sample(2).obs)
+
+
+def test_one_env_learn_finishes_the_episode_in_progress():
+    model = QMIX(lambda: CoordinationGame(), n_envs=1, batch_size=2, buffer_size=8, seed=0)
+    model.learn(3)  # mid-episode: played to the end of the first episode (5 steps)
+    assert model.num_timesteps == 5 and model.runner._resetting.all() and model.n_episodes == 1
+    model.learn(0, reset_num_timesteps=False)  # nothing to do
+    assert model.num_timesteps == 5
 
 
 def test_tensorboard_log_writes_event_files(tmp_path):

@@ -124,3 +124,83 @@ def test_every_decoder_parameter_learns_with_more_agents_and_the_last_identity_i
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in dec.parameters())
     # the last agent's distribution is the one-hot of the identity left, as the masked softmax gives
     torch.testing.assert_close(probs[:, -1], 1.0 - ids[:, :-1].detach().sum(1).round())
+
+
+def _reference_layers(dec):
+    """``nn.TransformerDecoderLayer`` copies of the decoder's cached layers (the plain, uncached form)."""
+    refs = []
+    for ours in dec.layers:
+        d = ours.norm1.normalized_shape[0]
+        ref = torch.nn.TransformerDecoderLayer(d, ours.self_attn.num_heads, 2 * d, dropout=0.0, batch_first=True)
+        ref.self_attn.load_state_dict(ours.self_attn.state_dict())
+        ref.multihead_attn.load_state_dict(ours.cross_attn.state_dict())
+        ref.linear1.load_state_dict(ours.ff[0].state_dict())
+        ref.linear2.load_state_dict(ours.ff[2].state_dict())
+        for i in (1, 2, 3):
+            getattr(ref, f"norm{i}").load_state_dict(getattr(ours, f"norm{i}").state_dict())
+        refs.append(ref)
+    return refs
+
+
+def _reference_decode(dec, refs, memory):
+    """The decoder as the paper states it: n greedy steps, each re-running the causal decoder on the whole prefix."""
+    n_seq, n = memory.shape[0], dec.n_agents
+    taken = torch.zeros(n_seq, n, dtype=torch.bool)
+    tokens, identities, probs = [], [], []
+    previous = dec.bos.expand(n_seq, -1)
+    for a in range(n):
+        tokens.append(previous + memory[:, 1 + a])
+        h = torch.stack(tokens, dim=1)
+        causal = torch.nn.Transformer.generate_square_subsequent_mask(len(tokens))
+        for ref in refs:
+            h = ref(h, memory, tgt_mask=causal)
+        p = torch.softmax(dec.head(h[:, -1]).masked_fill(taken, -torch.inf), dim=-1)
+        hard = torch.zeros_like(p).scatter_(-1, p.detach().argmax(-1, keepdim=True), 1.0)
+        identity = hard + p - p.detach()
+        taken = taken | hard.bool()
+        identities.append(identity)
+        probs.append(p)
+        previous = dec.id_embed(identity)
+    return torch.stack(identities, dim=1), torch.stack(probs, dim=1)
+
+
+@pytest.mark.parametrize(("n", "layers"), [(2, 1), (4, 1), (5, 2)])
+def test_encoder_and_cached_decoder_equal_the_plain_transformer_forms(n, layers):
+    """Outputs and gradients of the rewritten encoder (no nn.MultiheadAttention packing) and the cached,
+    n - 1 step decoder equal nn.TransformerEncoder and a decoder re-run on the whole prefix at each of the n steps."""
+    torch.manual_seed(n)
+    enc, dec = ContextualStateEncoder(7, 3, 16, 4, layers), AgentIdentityDecoder(n, 16, 4, layers)
+    refs = _reference_layers(dec)
+    state, obs = torch.randn(50, 7), torch.randn(50, n, 3)
+    weights = torch.randn(n, n)
+
+    def run(plain):
+        for p in list(enc.parameters()) + list(dec.parameters()):
+            p.grad = None
+        if plain:
+            tokens = torch.cat([enc.state_proj(state).unsqueeze(1), enc.obs_proj(obs)], dim=1)
+            memory = enc.encoder(tokens)
+            c_hat = memory[:, 0]
+            ids, probs = _reference_decode(dec, refs, memory)
+        else:
+            memory, c_hat = enc(state, obs)
+            ids, probs = dec(memory, sample=False)
+        ((ids * weights).sum() + (probs * weights).sum() + c_hat.pow(2).sum()).backward()
+        grads = [p.grad.clone() for p in enc.parameters()]
+        # the reference's layers are copies: its shared parameters are bos, id_embed and head
+        grads += [p.grad.clone() for p in (dec.bos, dec.head.weight, dec.head.bias)]
+        if n > 2:
+            grads.append(dec.id_embed.weight.grad.clone())
+        layer_grads = [
+            [p.grad.clone() for p in (ref if plain else ours).parameters()] for ref, ours in zip(refs, dec.layers)
+        ]
+        return memory.detach(), c_hat.detach(), ids.detach(), probs.detach(), grads, layer_grads
+
+    new, old = run(False), run(True)
+    for a, b in zip(new[:4], old[:4]):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-5)
+    for a, b in zip(new[4], old[4]):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+    for ours, ref in zip(new[5], old[5]):  # per layer, in the same parameter order (attention, feed-forward, norms)
+        for a, b in zip(ours, ref, strict=True):
+            torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
