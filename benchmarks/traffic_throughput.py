@@ -16,7 +16,10 @@ process), reset and SUMO's start included:
 Both controllers decide every ``--delta-time`` seconds with 3 s of yellow and a 5 s
 minimum green. For each controller the share of wall time spent outside SUMO's own
 ``simulationStep`` is reported too (its overhead: observations, rewards, signal changes,
-Python). Contenders alternate over ``--repeats`` rounds; the table gives the median.
+Python). Contenders alternate over ``--repeats`` rounds, round ``r`` with seed
+``--seed + r`` for everyone; the table gives the medians. The random policies jam the
+network (no teleports), so SUMO's own work varies from seed to seed: the last columns give
+the vehicles in the network and waiting to enter at the end, to compare like with like.
 
 The issue's bar: ours at least 1.5 times sumo-rl, and our overhead at most 20 %.
 
@@ -81,6 +84,13 @@ class StepTimer:
             traci.simulationStep = timed
 
 
+def traffic_at_end() -> dict[str, float]:
+    """Vehicles in the network and vehicles still waiting to enter it, from the live libsumo simulation."""
+    import libsumo
+
+    return {"running": libsumo.vehicle.getIDCount(), "waiting": len(libsumo.simulation.getPendingVehicles())}
+
+
 def run_raw(net: str, routes: str, seconds: int, seed: int) -> dict[str, float]:
     import libsumo
     import sumo
@@ -93,8 +103,9 @@ def run_raw(net: str, routes: str, seconds: int, seed: int) -> dict[str, float]:
     ])  # fmt: skip
     for t in range(1, seconds + 1):
         libsumo.simulationStep(float(t))
+    end = traffic_at_end()
     libsumo.close()
-    return {"wall": time.perf_counter() - start, "in_sumo": timer.total}
+    return {"wall": time.perf_counter() - start, "in_sumo": timer.total, **end}
 
 
 def run_sumo_rl(net: str, routes: str, seconds: int, seed: int, delta_time: int) -> dict[str, float]:
@@ -117,8 +128,9 @@ def run_sumo_rl(net: str, routes: str, seconds: int, seed: int, delta_time: int)
     while not done["__all__"]:
         actions = {ts: int(rng.integers(env.action_spaces(ts).n)) for ts in env.ts_ids}
         _, _, done, _ = env.step(actions)
+    end = traffic_at_end()
     env.close()
-    return {"wall": time.perf_counter() - start, "in_sumo": timer.total}
+    return {"wall": time.perf_counter() - start, "in_sumo": timer.total, **end}
 
 
 def run_ours(net: str, routes: str, seconds: int, seed: int, delta_time: int) -> dict[str, float]:
@@ -140,8 +152,9 @@ def run_ours(net: str, routes: str, seconds: int, seed: int, delta_time: int) ->
             allowed = np.flatnonzero(infos[a]["action_mask"])
             actions[a] = int(allowed[rng.integers(len(allowed))])
         _, _, _, _, infos = env.step(actions)
+    end = traffic_at_end()
     env.close()
-    return {"wall": time.perf_counter() - start, "in_sumo": timer.total}
+    return {"wall": time.perf_counter() - start, "in_sumo": timer.total, **end}
 
 
 def child(args: argparse.Namespace) -> None:
@@ -155,8 +168,8 @@ def child(args: argparse.Namespace) -> None:
     print(json.dumps(out))
 
 
-def measure(name: str, args: argparse.Namespace) -> dict[str, float]:
-    cmd = [sys.executable, __file__, "--child", name, "--sim-seconds", str(args.sim_seconds), "--seed", str(args.seed),
+def measure(name: str, args: argparse.Namespace, seed: int) -> dict[str, float]:
+    cmd = [sys.executable, __file__, "--child", name, "--sim-seconds", str(args.sim_seconds), "--seed", str(seed),
            "--delta-time", str(args.delta_time)]  # fmt: skip
     out = subprocess.run(cmd, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -175,21 +188,25 @@ def main() -> None:
         return
     lucas_files()  # fail early when sumo-rl is missing
     runs: dict[str, list[dict[str, float]]] = {c: [] for c in CONTENDERS}
-    for _ in range(args.repeats):
+    for r in range(args.repeats):  # round r: every contender on seed + r (SUMO's seed and the random actions)
         for c in CONTENDERS:
-            runs[c].append(measure(c, args))
+            runs[c].append(measure(c, args, args.seed + r))
     print(f"# {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, {platform.processor() or platform.machine()}, "
           f"load {os.getloadavg()[0]:.2f}; 4x4-Lucas / 4x4c1c2c1c2, {args.sim_seconds} s episodes, "
           f"delta_time {args.delta_time}, median of {args.repeats}")  # fmt: skip
-    print("| contender | simulated s per wall s | wall s per episode | outside simulationStep |")
-    print("|---|---|---|---|")
+    print("| contender | simulated s per wall s | wall s per episode | outside simulationStep "
+          "| vehicles in the net at the end | waiting to enter |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
     rate = {}
     for c in CONTENDERS:
         walls = [r["wall"] for r in runs[c]]
         shares = [1 - r["in_sumo"] / r["wall"] for r in runs[c]]
         rate[c] = args.sim_seconds / statistics.median(walls)
         share = "" if c == "raw" else f"{100 * statistics.median(shares):.1f} %"
-        print(f"| {LABELS[c]} | {rate[c]:,.0f} | {statistics.median(walls):.2f} | {share} |")
+        running = statistics.median(r["running"] for r in runs[c])
+        waiting = statistics.median(r["waiting"] for r in runs[c])
+        wall = statistics.median(walls)
+        print(f"| {LABELS[c]} | {rate[c]:,.0f} | {wall:.2f} | {share} | {running:.0f} | {waiting:.0f} |")
     print(f"ours / sumo-rl: {rate['ours'] / rate['sumo-rl']:.2f}x (bar: >= 1.5); ours / raw SUMO: "
           f"{rate['ours'] / rate['raw']:.2f}")  # fmt: skip
 
