@@ -85,6 +85,7 @@ class ContextualBatch:
         self.reward = np.zeros(B, np.float64)
         self._has_mask = task.has_action_mask()
         self._rows = np.arange(B)[:, None]
+        self._agent_cols = np.arange(n)[None, :]
         self._all_allowed = np.ones((B, n, task.n_actions), np.int8)
         self._entity_obs: NDArray[np.float32] | None = None  # this step's task observations
 
@@ -191,7 +192,7 @@ class ContextualBatch:
             return
         if actions.shape != (self.num_envs, self.n_agents):
             raise ValueError(f"actions have shape {actions.shape}, expected {(self.num_envs, self.n_agents)}")
-        if not np.issubdtype(actions.dtype, np.integer):
+        if actions.dtype.kind not in "iu" and not np.issubdtype(actions.dtype, np.integer):
             raise ValueError(f"discrete actions must be integers, got dtype {actions.dtype}")
         bad = ((actions < 0) | (actions >= self.n_actions)) & live[:, None]
         if bad.any():
@@ -200,8 +201,8 @@ class ContextualBatch:
         if not self._has_mask:
             return
         masks = self.action_masks()
-        safe = np.clip(actions, 0, self.n_actions - 1)
-        allowed = np.take_along_axis(masks, safe[..., None], axis=2)[..., 0].astype(bool)
+        safe = np.minimum(np.maximum(actions, 0), self.n_actions - 1)
+        allowed = masks[self._rows, self._agent_cols, safe].astype(bool)  # the mask entry of each action
         forbidden = ~allowed & live[:, None]
         if forbidden.any():
             b, i = np.argwhere(forbidden)[0]

@@ -125,7 +125,7 @@ class BatchedJointVectorEnv(VectorEnv):
         ended = np.flatnonzero(terminated | truncated)
         if ended.size:
             info["episode"] = self._stack([eng.episode_info(b) for b in ended], ended)
-            info["_episode"] = np.isin(np.arange(self.num_envs), ended)
+            info["_episode"] = self._flags(ended)
             info["context"] = self._objects([eng.contexts[b] for b in ended], ended)
             info["_context"] = info["_episode"]
         restart = np.flatnonzero(self._autoreset)
@@ -145,12 +145,18 @@ class BatchedJointVectorEnv(VectorEnv):
 
     def _reset_info(self, ids: NDArray[np.int64]) -> dict[str, Any]:
         eng = self.engine
-        present = np.isin(np.arange(self.num_envs), ids)
+        present = self._flags(ids)
         return {
             "context": self._objects([eng.contexts[b] for b in ids], ids),
             "_context": present,
             "context_id": np.array(eng.context_ids, dtype=object),
         }
+
+    def _flags(self, ids: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """``[B]`` True at ``ids`` (``np.isin(np.arange(B), ids)``, cheaper)."""
+        out = np.zeros(self.num_envs, bool)
+        out[ids] = True
+        return out
 
     def _objects(self, values: list[Any], ids: NDArray[np.int64]) -> NDArray[Any]:
         out = np.full(self.num_envs, None, dtype=object)

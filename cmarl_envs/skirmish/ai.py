@@ -9,6 +9,10 @@ Difficulties (all deterministic):
   plus shields.
 
 Medivacs heal the most damaged non-medivac teammate in sight, else follow the nearest one.
+
+The env runs a compiled copy of :func:`scripted_orders` (``_scripted`` in
+:mod:`cmarl_envs.skirmish._kernel`) and of :func:`can_attack` / :func:`can_heal` in its
+action mask; these numpy versions are the reference it is checked against, bit for bit.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Skirmish: SMACv2-style unit-typed battles, Terran / Protoss / Zerg, on a numpy simulator.
+"""Skirmish: SMACv2-style unit-typed battles, Terran / Protoss / Zerg, on a compiled simulator.
 
 ## Description
 A team of ``n_allies`` agents fights ``n_enemies`` enemy units driven by a built-in
@@ -34,7 +34,7 @@ Sizes: 5v5 92 (Protoss) / 82; 5v6 101 / 90; 10v10 182 / 162; 10v11 191 / 170.
 Per ally, in agent-name order: health, cooldown fraction (energy/200 for a medivac),
 (x - 16)/32, (y - 16)/32, [shield], 3 type bits; per enemy: health, (x - 16)/32, (y - 16)/32,
 [shield], 3 type bits; then every agent's last action, one-hot. Sizes: 5v5 130 / 120,
-5v6 148 / 137, 10v10 310 / 290, 10v11 327 / 306.
+5v6 142 / 131, 10v10 310 / 290, 10v11 327 / 306.
 
 ## Rewards
 SMACv2's shaped team reward: ``max(0, enemy health + shield lost + 10 per enemy killed)``,
@@ -82,9 +82,9 @@ from numpy.typing import NDArray
 from cmarl_envs.core.base import CMARLParallelEnv
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.core.task import BatchedTask
-from cmarl_envs.skirmish import ai, scenarios, sim
-from cmarl_envs.skirmish.scenarios import LAYOUT_SEED_MAX, LAYOUT_SEED_TRAIN, MAP_SIZE, SCENARIOS, Scenario
-from cmarl_envs.skirmish.sim import COOLDOWN, HEALS, HP, SHIELD, SIGHT, Battle
+from cmarl_envs.skirmish import _kernel, ai, scenarios, sim
+from cmarl_envs.skirmish.scenarios import LAYOUT_SEED_MAX, LAYOUT_SEED_TRAIN, SCENARIOS, Scenario
+from cmarl_envs.skirmish.sim import HP, SHIELD, Battle
 from cmarl_envs.skirmish.units import RACES, UNIT_TYPES
 
 KILL_BONUS = 10.0
@@ -126,31 +126,6 @@ def resolve_scenario(scenario: str, race: str | None, n_allies: int | None, n_en
     return sc
 
 
-class _Geometry:
-    """What one battle state's getters share: ``rel``, ``dist``, ``alive``, ``can_attack``."""
-
-    def __init__(self, bt: Battle, key: Any) -> None:
-        self.key = key
-        self.rel, self.dist = bt.distances()
-        self.alive = bt.alive
-        self.both_alive = self.alive[:, :, None] & self.alive[:, None, :]
-        self.can_attack = ai.can_attack(bt, self.dist, self.both_alive)
-
-
-class _Static:
-    """Per-episode lookups of the unit types: maxima, sight ranges, type bits."""
-
-    def __init__(self, ut: NDArray[np.int64], n: int, eye3: NDArray[np.float64]) -> None:
-        self.key = ut.tobytes()
-        self.max_hp = HP[ut]
-        self.max_shield = np.maximum(SHIELD[ut], 1.0)
-        self.bits = eye3[ut % 3]
-        self.sight = SIGHT[ut[:, :n]][:, :, None]
-        self.heals = HEALS[ut[:, :n]]
-        self.any_heals = bool(self.heals.any())
-        self.cooldown_div = np.maximum(COOLDOWN[ut[:, :n]], 1e-9)
-
-
 class SkirmishTask(BatchedTask):
     """B skirmish battles on :mod:`cmarl_envs.skirmish.sim`."""
 
@@ -190,15 +165,11 @@ class SkirmishTask(BatchedTask):
         self._reward = np.zeros(num_envs)
         self._won = np.zeros(num_envs, bool)
         self._over = np.zeros(num_envs, bool)
-        # other_allies[i, k]: the k-th other ally of ally i, in entity order.
-        k = np.arange(n - 1)[None, :]
-        self._others = k + (k >= np.arange(n)[:, None])
-        self._geo: _Geometry | None = None
-        self._mask: tuple[Any, NDArray[np.int8]] | None = None
-        self._eye3 = np.eye(3)
-        self._rows_n = np.arange(n)[:, None]
-        self._static_cache: _Static | None = None
-        self._eye_actions = np.eye(self.n_actions)
+        self.agent_to_entity = np.tile(np.arange(n), (num_envs, 1))  # until an engine binds its own
+        self._difficulty = ai.DIFFICULTIES.index(difficulty)
+        self._bonuses = np.array([KILL_BONUS, WIN_BONUS, RETURN_SCALE])
+        self._orders = tuple(np.zeros((num_envs, n + m), np.int64) for _ in range(3))
+        self._views: tuple[Any, ...] | None = None
 
     # ------------------------------------------------------------------ context
     def sample_context(self, rng: np.random.Generator, distribution: str, partial: dict[str, Any]) -> dict[str, Any]:
@@ -228,175 +199,89 @@ class SkirmishTask(BatchedTask):
         self._over[env_ids] = False
 
     # --------------------------------------------------------------------- step
-    def orders(self, actions: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
-        """``(kind, direction, target)`` of every unit: the allies' actions, the enemy AI's."""
-        n, bt = self.n_allies, self.battle
-        g = self._geometry()
-        kind, direction, target = ai.scripted_orders(bt, 1, self.difficulty, self.goal, g.dist, g.can_attack)
-        a = actions.astype(np.int64)
-        medivac = HEALS[bt.utype[:, :n]]
-        slot = a - N_MOVES
-        kind[:, :n] = np.where(
-            a >= N_MOVES, np.where(medivac, sim.HEAL, sim.ATTACK), np.where(a >= 2, sim.MOVE, sim.STOP)
-        )
-        direction[:, :n] = np.minimum(np.maximum(a - 2, 0), 3)
-        target[:, :n] = np.minimum(np.maximum(np.where(medivac, slot, n + slot), 0), n + self.n_enemies - 1)
-        return kind, direction, target
-
     def step(self, actions: NDArray[Any]) -> None:
-        n, bt = self.n_allies, self.battle
-        before_alive = bt.alive[:, n:]
-        before = (bt.hp + bt.shield)[:, n:].sum(1)
-        sim.step(bt, *self.orders(actions))
-        after = (bt.hp + bt.shield)[:, n:].sum(1)
-        kills = (before_alive & ~bt.alive[:, n:]).sum(1)
-        allies_out, enemies_out = self._wiped_out()
-        won = enemies_out & ~allies_out
-        raw = np.maximum(0.0, before - after + KILL_BONUS * kills) + WIN_BONUS * won
-        self._reward = raw / (self.max_reward / RETURN_SCALE)
-        self._won, self._over = won, allies_out | enemies_out
-        self.last_actions = actions.astype(np.int64)
-
-    def _wiped_out(self) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-        """Whether each side has no unit left but medivacs."""
-        n, bt = self.n_allies, self.battle
-        fighting = bt.alive & ~HEALS[bt.utype]
-        return ~fighting[:, :n].any(1), ~fighting[:, n:].any(1)
+        """The allies' actions and the scripted enemy's orders, 8 ticks, the reward: one compiled call."""
+        bt, B = self.battle, self.num_envs
+        sim.own_arrays(bt)
+        a = np.array(actions, np.int64, order="C")  # a copy: it becomes last_actions
+        reward, won, over = np.empty(B), np.empty(B, bool), np.empty(B, bool)
+        _kernel.env_step(
+            bt.team,
+            bt.utype,
+            bt.pos,
+            bt.hp,
+            bt.shield,
+            bt.cooldown,
+            bt.energy,
+            bt.since_damage,
+            a,
+            self.n_allies,
+            self.goal,
+            self._difficulty,
+            sim.TICKS_PER_STEP,
+            self.max_reward,
+            self._bonuses,
+            sim.TABLE,
+            sim.CONSTANTS,
+            *self._orders,
+            reward,
+            won,
+            over,
+        )
+        self._reward, self._won, self._over = reward, won, over
+        self.last_actions = a
 
     # ----------------------------------------------------------------- getters
-    def _geometry(self) -> _Geometry:
-        """Distances, who is alive and who may attack whom, computed once per battle state."""
+    def _view(self) -> tuple[Any, NDArray[np.float32], NDArray[np.float32], NDArray[np.int8]]:
+        """``(key, obs, state, mask)`` of the current battle state, computed in one compiled call."""
         bt = self.battle
-        key = (bt.hp.tobytes(), bt.pos.tobytes(), bt.utype.tobytes())
-        g = self._geo
-        if g is None or g.key != key:
-            g = self._geo = _Geometry(bt, key)
-        return g
-
-    def _unit_features(self) -> NDArray[np.float64]:
-        """``[B, U, 1 + shield + 3]`` health, [shield], type bits of every unit."""
-        bt = self.battle
-        cols = [(bt.hp / HP[bt.utype])[..., None]]
-        if self.shields:
-            cols.append((bt.shield / np.maximum(SHIELD[bt.utype], 1.0))[..., None])
-        cols.append(self._eye3[bt.utype % 3])
-        return np.concatenate(cols, axis=-1)
-
-    def _move_ok(self) -> NDArray[np.bool_]:
-        """``[B, n, 4]`` moves N/S/E/W whose point 1 unit away lies on the map."""
-        p = self.battle.pos[:, : self.n_allies, None, :] + sim.DIRECTIONS[None, None]
-        return ((p >= 0) & (p <= MAP_SIZE)).all(-1)
-
-    def _static(self) -> _Static:
-        """Per-episode lookups of the unit types (rebuilt when the types change)."""
-        ut = self.battle.utype
-        st = self._static_cache
-        if st is None or st.key != ut.tobytes():
-            st = self._static_cache = _Static(ut, self.n_allies, self._eye3)
-        return st
+        key = (
+            bt.hp.tobytes(),
+            bt.pos.tobytes(),
+            bt.shield.tobytes(),
+            bt.cooldown.tobytes(),
+            bt.energy.tobytes(),
+            bt.utype.tobytes(),
+            self.last_actions.tobytes(),
+            self.agent_to_entity.tobytes(),
+        )
+        v = self._views
+        if v is not None and v[0] == key:
+            return v
+        sim.own_arrays(bt)
+        B, n = self.num_envs, self.n_allies
+        obs = np.empty((B, n, self.obs_dim), np.float32)
+        state = np.empty((B, self.state_dim), np.float32)
+        mask = np.empty((B, n, self.n_actions), np.int8)
+        _kernel.observe(
+            bt.team,
+            bt.utype,
+            bt.pos,
+            bt.hp,
+            bt.shield,
+            bt.cooldown,
+            bt.energy,
+            np.ascontiguousarray(self.last_actions, np.int64),
+            np.ascontiguousarray(self.agent_to_entity, np.int64),
+            n,
+            int(self.shields),
+            sim.TABLE,
+            sim.CONSTANTS,
+            obs,
+            state,
+            mask,
+        )
+        self._views = v = (key, obs, state, mask)
+        return v
 
     def observations(self) -> NDArray[np.float32]:
-        n, m, bt = self.n_allies, self.n_enemies, self.battle
-        g = self._geometry()
-        st = self._static()
-        rel, dist, alive = g.rel, g.dist, g.alive
-        me = alive[:, :n]
-        sight = st.sight  # [B, n, 1]
-        B = bt.hp.shape[0]
-        k = 1 + self.shields  # health columns
-        f = 5 + self.shields + 3
-        hp = bt.hp / st.max_hp
-        out = np.empty((B, n, self.obs_dim))
-        out[..., :4] = self._move_ok()
-
-        # enemies [B, n, m, f]
-        E = out[:, :, 4 : 4 + m * f].reshape(B, n, m, f)
-        d_e, r_e = dist[:, :n, n:], rel[:, :n, n:]
-        vis_e = me[..., None] & alive[:, None, n:] & (d_e < sight)
-        E[..., 0] = g.can_attack[:, :n, n:]
-        np.divide(d_e, sight, out=E[..., 1])
-        np.divide(r_e, sight[..., None], out=E[..., 2:4])
-        E[..., 4] = hp[:, None, n:]
-        if self.shields:
-            shield = bt.shield / st.max_shield
-            E[..., 5] = shield[:, None, n:]
-        E[..., 4 + k :] = st.bits[:, None, n:]
-        E *= vis_e[..., None]
-        # other allies [B, n, n - 1, f]
-        o = 4 + m * f
-        A = out[:, :, o : o + (n - 1) * f].reshape(B, n, n - 1, f)
-        rows, others = self._rows_n, self._others
-        d_a, r_a = dist[:, rows, others], rel[:, rows, others]
-        vis_a = me[..., None] & alive[:, others] & (d_a < sight)
-        A[..., 0] = vis_a
-        np.divide(d_a, sight, out=A[..., 1])
-        np.divide(r_a, sight[..., None], out=A[..., 2:4])
-        A[..., 4] = hp[:, others]
-        if self.shields:
-            A[..., 5] = shield[:, others]
-        A[..., 4 + k :] = st.bits[:, others]
-        A *= vis_a[..., None]
-        # own
-        own = out[..., o + (n - 1) * f :]
-        own[..., 0] = hp[:, :n]
-        if self.shields:
-            own[..., 1] = shield[:, :n]
-        np.divide(bt.pos[:, :n], MAP_SIZE, out=own[..., k : k + 2])
-        own[..., k + 2 :] = st.bits[:, :n]
-        out *= me[..., None]
-        return out.astype(np.float32)
+        return self._view()[1].copy()
 
     def state(self, observations: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
-        n, m, bt = self.n_allies, self.n_enemies, self.battle
-        B = bt.hp.shape[0]
-        st = self._static()
-        k = 1 + self.shields
-        alive = self._geometry().alive[..., None]
-        hp = bt.hp / st.max_hp
-        centred = (bt.pos - MAP_SIZE / 2) / MAP_SIZE
-        # allies [B, n, 4 + shield + 3], in entity order, then by agent name
-        fa = 4 + k - 1 + 3
-        allies = np.empty((B, n, fa))
-        allies[..., 0] = hp[:, :n]
-        cool = bt.cooldown[:, :n] / st.cooldown_div
-        if st.any_heals:
-            cool = np.where(st.heals, bt.energy[:, :n] / 200.0, cool)
-        allies[..., 1] = cool
-        allies[..., 2:4] = centred[:, :n]
-        if self.shields:
-            shield = bt.shield / st.max_shield
-            allies[..., 4] = shield[:, :n]
-        allies[..., 3 + k :] = st.bits[:, :n]
-        allies *= alive[:, :n]
-        out = np.empty((B, self.state_dim))
-        out[:, : n * fa] = self.by_agent(allies).reshape(B, -1)
-        fe = 3 + k - 1 + 3
-        enemies = out[:, n * fa : n * fa + m * fe].reshape(B, m, fe)
-        enemies[..., 0] = hp[:, n:]
-        enemies[..., 1:3] = centred[:, n:]
-        if self.shields:
-            enemies[..., 3] = shield[:, n:]
-        enemies[..., 2 + k :] = st.bits[:, n:]
-        enemies *= alive[:, n:]
-        out[:, n * fa + m * fe :] = self._eye_actions[self.by_agent(self.last_actions)].reshape(B, -1)
-        return out.astype(np.float32)
+        return self._view()[2].copy()
 
     def action_mask(self) -> NDArray[np.int8]:
-        n, m, bt = self.n_allies, self.n_enemies, self.battle
-        g = self._geometry()
-        if self._mask is not None and self._mask[0] is g:
-            return self._mask[1].copy()
-        me = g.alive[:, :n]
-        mask = np.zeros((bt.hp.shape[0], n, self.n_actions), bool)
-        mask[..., 0] = ~me
-        mask[..., 1] = me
-        mask[..., 2:6] = self._move_ok() & me[..., None]
-        mask[..., N_MOVES : N_MOVES + m] = g.can_attack[:, :n, n:]
-        if ai.pairs(bt).has_heals:
-            mask[..., N_MOVES : N_MOVES + n] |= ai.can_heal(bt, g.dist, g.both_alive)[:, :n, :n]
-        out = mask.astype(np.int8)
-        self._mask = (g, out)
-        return out.copy()
+        return self._view()[3].copy()
 
     def team_reward(self) -> NDArray[np.float64]:
         return self._reward

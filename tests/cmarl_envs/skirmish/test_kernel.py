@@ -1,8 +1,12 @@
-"""The optimised kernel against a plain reference: the kernel as first written, tick by tick.
+"""The compiled kernel and env against numpy references, bit for bit.
 
-The reference (below, unchanged but for names) recomputes everything every tick; the kernel in
-:mod:`cmarl_envs.skirmish.sim` caches per-step and per-episode work. They must agree exactly,
-bit for bit, on random battles of every unit type.
+Three references: the kernel as first written, tick by tick (below, unchanged but for names;
+it recomputes everything every tick); the optimised numpy kernel that replaced it
+(:mod:`cmarl_envs.skirmish.sim_reference`); and the numpy env step and getters
+(:class:`cmarl_envs.skirmish.env_reference.NumpySkirmishTask`). The compiled code
+(:mod:`cmarl_envs.skirmish._kernel`, behind :func:`cmarl_envs.skirmish.sim.step` and
+:class:`~cmarl_envs.skirmish.env.SkirmishTask`) must agree with them exactly: the same bits,
+on random battles of every unit type and on episodes of every scenario.
 """
 
 from __future__ import annotations
@@ -13,9 +17,12 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from cmarl_envs.skirmish import sim
+from cmarl_envs.core.engine import ContextualBatch
+from cmarl_envs.skirmish import _kernel, sim, sim_reference
 from cmarl_envs.skirmish import units as U
-from cmarl_envs.skirmish.scenarios import MAP_SIZE
+from cmarl_envs.skirmish.env import SkirmishTask
+from cmarl_envs.skirmish.env_reference import NumpySkirmishTask
+from cmarl_envs.skirmish.scenarios import MAP_SIZE, SCENARIOS
 from cmarl_envs.skirmish.sim import (
     AIR,
     ARMOR,
@@ -253,3 +260,101 @@ def test_kernel_matches_the_reference_on_a_large_batch():
         reference_step(ref, *orders, ticks=sim.TICKS_PER_STEP)
         for f in FIELDS:
             np.testing.assert_array_equal(getattr(ours, f), getattr(ref, f), err_msg=f"{f} after step {step}")
+
+
+def bits(a: NDArray) -> NDArray:
+    """The raw bits of an array, so that comparisons tell -0.0 from 0.0 and NaNs apart."""
+    a = np.ascontiguousarray(a)
+    return a.view(np.uint8 if a.dtype.itemsize == 1 else f"u{a.dtype.itemsize}")
+
+
+def assert_same_bits(ours: Battle, ref: Battle, what: str) -> None:
+    for f in FIELDS:
+        np.testing.assert_array_equal(bits(getattr(ours, f)), bits(getattr(ref, f)), err_msg=f"{f} {what}")
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_compiled_kernel_matches_the_numpy_kernel_bit_for_bit(seed):
+    """Random battles of every type (teams of up to 12 + 12), random orders, 1 to 8 ticks a step."""
+    rng = np.random.default_rng(100 + seed)
+    B, n, m = int(rng.integers(1, 9)), int(rng.integers(2, 13)), int(rng.integers(1, 13))
+    ours = random_battle(rng, B, n, m, spread=float(rng.choice([0.5, 1.0, 3.0, 8.0])))
+    ours.since_damage[:] = rng.choice([0.0, 9.5], ours.hp.shape)
+    ref = copy.deepcopy(ours)
+    for step in range(30):
+        orders = random_orders(rng, B, n + m)
+        if step % 7 == 0:  # coincident units
+            for bt in (ours, ref):
+                bt.pos[:, -1] = bt.pos[:, 0]
+        ticks = int(rng.choice([1, 3, 8]))
+        sim.step(ours, *orders, ticks=ticks)
+        sim_reference.step(ref, *orders, ticks=ticks)
+        assert_same_bits(ours, ref, f"after step {step}")
+
+
+def test_compiled_kernel_matches_the_numpy_kernel_on_large_teams():
+    """Rows of 8 or more units take numpy's pairwise summation in push-apart; 60 battles of 12 + 12."""
+    rng = np.random.default_rng(5)
+    ours = random_battle(rng, 60, 12, 12, spread=2.0)
+    ref = copy.deepcopy(ours)
+    for step in range(8):
+        orders = random_orders(rng, 60, 24)
+        sim.step(ours, *orders)
+        sim_reference.step(ref, *orders, ticks=sim.TICKS_PER_STEP)
+        assert_same_bits(ours, ref, f"after step {step}")
+
+
+def test_np_sum_is_numpys_summation():
+    rng = np.random.default_rng(3)
+    for n in [*range(1, 40), 127, 128, 129, 300]:
+        for _ in range(20):
+            x = rng.normal(size=n) * 10 ** rng.uniform(-6, 6, n)
+            assert bits(np.array(_kernel._np_sum(x, n))) == bits(np.array(x.sum())), n
+
+
+@pytest.mark.parametrize("scenario", list(SCENARIOS))
+def test_compiled_env_matches_the_numpy_env_bit_for_bit(scenario):
+    """Whole episodes: scripted AI, kernel, reward, terminations, observations, state, masks."""
+    B, steps = 4, 120
+    k = list(SCENARIOS).index(scenario)
+    difficulty = ("easy", "normal", "hard")[k % 3]
+    for distribution in ("train", "test"):
+        ours = ContextualBatch(
+            SkirmishTask(B, scenario=scenario, difficulty=difficulty), context_distribution=distribution
+        )
+        ref = ContextualBatch(
+            NumpySkirmishTask(B, scenario=scenario, difficulty=difficulty), context_distribution=distribution
+        )
+        for e in (ours, ref):
+            e.reset(np.arange(B), seeds=[10 * k + b for b in range(B)])
+        rng = np.random.default_rng(k)
+        for t in range(steps):
+            mask = ours.action_masks()
+            for name in ("action_masks", "observations", "state"):
+                a, b = getattr(ours, name)(), getattr(ref, name)()
+                assert a.dtype == b.dtype and a.shape == b.shape, name
+                np.testing.assert_array_equal(bits(a), bits(b), err_msg=f"{name} at step {t} ({distribution})")
+            actions = (rng.random(mask.shape) * mask).argmax(-1)
+            ours.step(actions)
+            ref.step(actions)
+            for name in ("reward", "terminated", "truncated"):
+                np.testing.assert_array_equal(bits(getattr(ours, name)), bits(getattr(ref, name)), err_msg=name)
+            assert_same_bits(ours.task.battle, ref.task.battle, f"at step {t} ({distribution})")
+            done = np.flatnonzero(ours.done)
+            if done.size:
+                ours.reset(done)
+                ref.reset(done)
+
+
+def test_compiled_getters_follow_outside_edits():
+    """The getters are computed once per state; an edit of the battle or of the last actions is seen."""
+    ours, ref = SkirmishTask(2, scenario="terran_5_vs_5"), NumpySkirmishTask(2, scenario="terran_5_vs_5")
+    for e in (ContextualBatch(ours), ContextualBatch(ref)):
+        e.reset(np.arange(2), seeds=[0, 1])
+    ours.observations()
+    for task in (ours, ref):
+        task.battle.hp[0, 0] = 0.0
+        task.battle.pos[1, 3] = [5.0, 5.0]
+        task.last_actions[1, 2] = 1
+    for name in ("observations", "state", "action_mask"):
+        np.testing.assert_array_equal(bits(getattr(ours, name)()), bits(getattr(ref, name)()), err_msg=name)
