@@ -37,6 +37,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 ALGOS = ("CAID", "QMIX", "VDN", "QPLEX")
+RANDOM = "random"  # uniform over the allowed actions, no training: the floor every curve should leave
 #: name -> (Gymnasium id, env kwargs, the metric shown beside the return)
 TASKS: dict[str, tuple[str, dict[str, Any], str | None]] = {
     "balance": ("cmarl_envs/Balance-v0", {"permute_agents": False}, "success_mean"),
@@ -66,6 +67,41 @@ def vec(task: str, n_envs: int, distribution: str = "train"):
     return gymnasium.make_vec(env_id, num_envs=n_envs, context_distribution=distribution, **kwargs)
 
 
+def random_policy(env, episodes: int, seed: int) -> dict[str, float]:
+    """Mean return (and every scalar episode metric) of uniformly random allowed actions on ``env``."""
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    returns, stats, running = [], [], np.zeros(env.num_envs)
+    while len(returns) < episodes:
+        mask = obs["action_mask"]
+        obs, reward, term, trunc, infos = env.step((rng.random(mask.shape) * mask).argmax(-1))
+        running += reward
+        for b in np.flatnonzero(term | trunc):
+            returns.append(float(running[b]))
+            running[b] = 0.0
+            ep = infos.get("episode", {})
+            stats.append({k: float(v[b]) for k, v in ep.items() if not k.startswith("_") and np.ndim(v[b]) == 0})
+    out = {"return_mean": float(np.mean(returns[:episodes]))}
+    for k in stats[0] if stats else {}:
+        if k != "return":
+            out[f"{k}_mean"] = float(np.mean([s[k] for s in stats[:episodes] if k in s]))
+    return out
+
+
+def run_random(task: str, seed: int, cfg: dict[str, Any]) -> dict[str, Any]:
+    """The random policy's "final" evaluations, in the same format as a trained run's."""
+    envs = vec(task, 8), vec(task, 8, "test")
+    final_train = random_policy(envs[0], cfg["final_episodes"], EVAL_SEED + 1 + seed)
+    final_test = random_policy(envs[1], cfg["final_episodes"], TEST_SEED + seed)
+    for env in envs:
+        env.close()
+    return {
+        "task": task, "algo": RANDOM, "seed": seed, "steps": 0, "train_seconds": 0.0,
+        "curve": [{"steps": 0, **final_train}], "final_train": final_train, "final_test": final_test,
+        "commit": cfg["commit"], "torch": "", "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }  # fmt: skip
+
+
 def run_one(job: tuple[str, str, int, dict[str, Any]]) -> dict[str, Any]:
     """Train one ``(task, algo, seed)`` and return its curve and final evaluations."""
     import torch
@@ -74,6 +110,8 @@ def run_one(job: tuple[str, str, int, dict[str, Any]]) -> dict[str, Any]:
     import caid_algo
 
     task, algo, seed, cfg = job
+    if algo == RANDOM:
+        return run_random(task, seed, cfg)
     torch.set_num_threads(1)
     model = getattr(caid_algo, algo)(vec(task, 8), seed=seed)
     eval_env = vec(task, 8)
@@ -134,7 +172,8 @@ def report(out: Path, doc: Path, plot: Path) -> None:
     for r in results:
         by.setdefault((r["task"], r["algo"]), []).append(r)
     _plot(by, plot)
-    steps = sorted({r["steps"] for r in results})
+    steps = sorted({r["steps"] for r in results if r["algo"] != RANDOM})
+    torch_version = next((r["torch"] for r in results if r["torch"]), "")
     lines = [
         "# Learning results",
         "",
@@ -145,7 +184,7 @@ def report(out: Path, doc: Path, plot: Path) -> None:
         "",
         f"- Runs: {len(results)}, at commits {', '.join(sorted({r['commit'] for r in results}))}, "
         f"finished {min(r['finished'] for r in results)} to {max(r['finished'] for r in results)} (UTC), "
-        f"torch {results[0]['torch']}, one torch thread per run, {platform.processor() or platform.machine()}.",
+        f"torch {torch_version}, one torch thread per run, {platform.processor() or platform.machine()}.",
         f"- Env steps per run: {', '.join(f'{s:,}' for s in steps)} (the budget, rounded up to whole vector "
         "steps). Table 2 defaults for every algorithm: 8 envs, batch 128 episodes, one update per 8 "
         "episodes, epsilon 1.0 to 0.05 over 50,000 steps, TD(lambda 0.6), Adam 1e-3.",
@@ -158,7 +197,7 @@ def report(out: Path, doc: Path, plot: Path) -> None:
         "",
     ]
     for task, (env_id, kwargs, metric) in TASKS.items():
-        rows = [(algo, by[(task, algo)]) for algo in ALGOS if (task, algo) in by]
+        rows = [(algo, by[(task, algo)]) for algo in (*ALGOS, RANDOM) if (task, algo) in by]
         if not rows:
             continue
         lines += [f"## {task}", "", f"`{env_id}` with `{kwargs}`.", ""]
@@ -200,6 +239,10 @@ def _plot(by: dict[tuple[str, str], list[dict[str, Any]]], path: Path) -> None:
 
     fig, axes = plt.subplots(1, len(TASKS), figsize=(6 * len(TASKS), 4))
     for ax, task in zip(np.atleast_1d(axes), TASKS):
+        floor = by.get((task, RANDOM))
+        if floor:
+            level = np.mean([r["final_train"]["return_mean"] for r in floor])
+            ax.axhline(level, color="gray", linestyle="--", label="random policy")
         for algo in ALGOS:
             runs = by.get((task, algo))
             if not runs:
@@ -223,7 +266,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=100_000, help="env steps per run")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
-    parser.add_argument("--algos", nargs="+", default=list(ALGOS), choices=list(ALGOS))
+    parser.add_argument("--algos", nargs="+", default=[*ALGOS, RANDOM], choices=[*ALGOS, RANDOM])
     parser.add_argument("--eval-every", type=int, default=5_000)
     parser.add_argument("--eval-episodes", type=int, default=16)
     parser.add_argument("--final-episodes", type=int, default=64)
