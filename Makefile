@@ -1,5 +1,5 @@
 # The commands a newcomer types. Each builds the virtual environment on first use.
-#   make demo   train CAID on Balance for a short run, print its learning curve, save the model
+#   make demo   train CAID on protoss_5_vs_5 for a minute, print its learning curve, save the model
 #   make gifs   roll out every physics task, print returns, write GIFs to outputs/
 #   make test   lint and run the test suite
 VENV ?= .venv
@@ -20,7 +20,7 @@ $(VENV)/.installed: pyproject.toml
 
 demo: $(VENV)/.installed
 	mkdir -p outputs
-	$(PY) examples/train_caid.py --save outputs/caid_balance.zip
+	$(PY) examples/train_caid.py --save outputs/caid_protoss_5_vs_5.zip
 
 gifs: $(VENV)/.installed
 	$(PY) examples/render_gif.py --all

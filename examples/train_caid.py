@@ -1,7 +1,13 @@
 """Train CAID on a cmarl task for a short while, print its learning curve and save the model.
 
-    python examples/train_caid.py                       # Balance, 20k steps, a few minutes on a laptop CPU
-    python examples/train_caid.py --env cmarl_envs/Wheel-v0 --steps 100000 --batch-size 128
+    python examples/train_caid.py                       # protoss_5_vs_5, 30k steps, about a minute on 2 cores
+    python examples/train_caid.py --env cmarl_envs/Balance-v0 --steps 100000 --batch-size 128
+
+The default task is the skirmish family's ``protoss_5_vs_5`` (SMACv2-style: unit types and
+start layouts drawn per episode, agent names shuffled over the units), where the greedy
+return climbs visibly within 30,000 steps (from about 5 to 12-14; a random policy gets about 4).
+Physics tasks such as Balance need about 100,000 steps before the curve leaves the random
+level (``docs/results.md``).
 
 The defaults are the paper's Table 2 except ``--batch-size`` (32 here, 128 in the paper) so
 that updates start after 32 episodes rather than 128. Every ``--eval-every`` steps the
@@ -20,8 +26,8 @@ from caid_algo import CAID
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="cmarl_envs/Balance-v0", help="a Gymnasium id of cmarl_envs")
-    parser.add_argument("--steps", type=int, default=20_000, help="env steps in all")
+    parser.add_argument("--env", default="cmarl_envs/Protoss5Vs5-v0", help="a Gymnasium id of cmarl_envs")
+    parser.add_argument("--steps", type=int, default=30_000, help="env steps in all")
     parser.add_argument("--eval-every", type=int, default=5_000, help="env steps between evaluations")
     parser.add_argument("--batch-size", type=int, default=32, help="episodes per update (Table 2: 128)")
     parser.add_argument("--seed", type=int, default=0)
