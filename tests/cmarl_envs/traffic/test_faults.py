@@ -12,6 +12,8 @@ import pytest
 pytest.importorskip("libsumo")
 pytest.importorskip("traci")
 
+from sumo_procs import open_fds, sumo_children
+
 import cmarl_envs  # noqa: E402
 from cmarl_envs.traffic import _sumo, grid_v0  # noqa: E402
 from cmarl_envs.traffic._sumo import SumoError, TeleportError  # noqa: E402
@@ -21,28 +23,6 @@ pytestmark = pytest.mark.sumo
 JAM = {"arrival_rate": 250.0, "heavy_share": 0.5, "left_turn": 0.1, "right_turn": 0.1, "switch_time": 0.5}
 
 
-def _sumo_children() -> set[int]:
-    """Process ids of ``sumo`` processes whose parent is this process."""
-    out = set()
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            with open(f"/proc/{pid}/stat") as f:
-                fields = f.read().rsplit(")", 1)[1].split()
-            with open(f"/proc/{pid}/comm") as f:
-                comm = f.read().strip()
-        except OSError:
-            continue
-        if int(fields[1]) == os.getpid() and comm.startswith("sumo"):
-            out.add(int(pid))
-    return out
-
-
-def _open_fds() -> int:
-    return len(os.listdir("/proc/self/fd"))
-
-
 @pytest.mark.parametrize("backend", ["auto", "traci"])
 def test_a_corrupt_route_file_raises_a_clear_error(custom_net, tmp_path, backend):
     net, _ = custom_net
@@ -50,11 +30,11 @@ def test_a_corrupt_route_file_raises_a_clear_error(custom_net, tmp_path, backend
     bad.write_text('<routes>\n    <vehicle id="x" route="nowhere" depart="0"/>\n</routes>\n')
     env = grid_v0.parallel_env(net_file=net, route_file=str(bad), backend=backend)
     env.reset(seed=0)
-    before = _sumo_children()
+    before = sumo_children()
     with pytest.raises(SumoError, match=r"traffic env \(net .*n\.net\.xml, route file .*bad\.rou\.xml.*loading") as e:
         env.step({a: 0 for a in env.agents})
     assert "nowhere" in str(e.value), "SUMO's own message is kept"
-    assert env.task.sim is None and _sumo_children() <= before, "the failed simulation is closed"
+    assert env.task.sim is None and sumo_children() <= before, "the failed simulation is closed"
     env.close()
     if backend == "auto":
         gc.collect()
@@ -109,18 +89,18 @@ def test_teleports_raise_or_are_counted(backend):
 def test_many_resets_and_a_close_leave_no_process_or_open_file(custom_net, backend, resets):
     net, routes = custom_net  # a small net: each episode's load is quick
     gc.collect()
-    procs, fds = _sumo_children(), _open_fds()
+    procs, fds = sumo_children(), open_fds()
     env = grid_v0.parallel_env(net_file=net, route_file=routes, max_cycles=4, backend=backend)
     rng = np.random.default_rng(0)
     for seed in range(resets):
         env.reset(seed=seed)
         for _ in range(int(rng.integers(1, 3))):
             env.step({a: 0 for a in env.agents})
-    assert len(_sumo_children() - procs) == (1 if env.task.sim.backend == "traci" else 0)
+    assert len(sumo_children() - procs) == (1 if env.task.sim.backend == "traci" else 0)
     env.close()
     gc.collect()
-    assert _sumo_children() <= procs
-    assert _open_fds() == fds
+    assert sumo_children() <= procs
+    assert open_fds() == fds
 
 
 def test_a_sumo_that_does_not_start_raises_a_clear_error(custom_net, tmp_path, monkeypatch):
@@ -131,8 +111,8 @@ def test_a_sumo_that_does_not_start_raises_a_clear_error(custom_net, tmp_path, m
     monkeypatch.setattr(_sumo, "sumo_binary", lambda: str(fake))
     env = grid_v0.parallel_env(net_file=net, route_file=routes, backend="traci")
     env.reset(seed=0)
-    fds = _open_fds()
+    fds = open_fds()
     with pytest.raises(SumoError, match=r"traci backend\): SUMO failed while loading .*this sumo is broken"):
         env.step({a: 0 for a in env.agents})
-    assert _open_fds() == fds and env.task.sim is None
+    assert open_fds() == fds and env.task.sim is None
     env.close()

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import gc
-import os
 
 import numpy as np
 import pytest
 
 pytest.importorskip("libsumo")
 pytest.importorskip("traci")
+
+from sumo_procs import sumo_children
 
 import cmarl_envs  # noqa: E402
 from cmarl_envs.traffic import _sumo  # noqa: E402
@@ -26,24 +27,6 @@ def _free_libsumo() -> None:
     gc.collect()
     if _sumo.libsumo_in_use():
         pytest.skip("another live env of this test process holds the libsumo slot")
-
-
-def _sumo_children() -> list[int]:
-    """Process ids of ``sumo`` processes whose parent is this process."""
-    out = []
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            with open(f"/proc/{pid}/stat") as f:
-                fields = f.read().rsplit(")", 1)[1].split()
-            with open(f"/proc/{pid}/comm") as f:
-                comm = f.read().strip()
-        except OSError:
-            continue
-        if int(fields[1]) == os.getpid() and comm.startswith("sumo"):
-            out.append(int(pid))
-    return out
 
 
 def _lane_slots(env, tls: str, edge_prefix: str) -> list[int]:
@@ -194,31 +177,31 @@ def test_second_live_env_uses_traci_and_explicit_libsumo_is_refused():
 
 
 def test_resets_and_close_leave_no_sumo_process_behind():
-    before = set(_sumo_children())  # other tests' envs may still be alive in this process
+    before = set(sumo_children())  # other tests' envs may still be alive in this process
     env = cmarl_envs.make("traffic_grid3x4", max_cycles=3, backend="traci")
     for seed in range(20):
         env.reset(seed=seed)
         env.step({a: 0 for a in env.agents})
-    assert len(set(_sumo_children()) - before) == 1, "one private sumo, reloaded on each reset"
+    assert len(set(sumo_children()) - before) == 1, "one private sumo, reloaded on each reset"
     env.close()
-    assert set(_sumo_children()) <= before
+    assert set(sumo_children()) <= before
     env = cmarl_envs.make("traffic_grid3x4", max_cycles=3)
     for seed in range(20):
         env.reset(seed=seed)
         env.step({a: 0 for a in env.agents})
     env.close()
-    assert set(_sumo_children()) <= before
+    assert set(sumo_children()) <= before
 
 
 def test_dropped_env_frees_its_simulation():
-    before = set(_sumo_children())
+    before = set(sumo_children())
     env = cmarl_envs.make("traffic_grid3x4", max_cycles=3, backend="traci")
     env.reset(seed=0)
     env.step({a: 0 for a in env.agents})
-    assert len(set(_sumo_children()) - before) == 1
+    assert len(set(sumo_children()) - before) == 1
     del env
     gc.collect()
-    assert set(_sumo_children()) <= before
+    assert set(sumo_children()) <= before
 
 
 def test_full_episode_observations_are_a_function_of_seed_and_actions():
