@@ -91,7 +91,8 @@ With a route file: one feature, ``sumo_seed`` (integer; default 23423, SUMO's ow
 ## Arguments
 ``rows=4``, ``cols=4``, ``block_length=200`` (m), ``lanes=2``, ``turn_lanes=0``,
 ``turn_lane_length=None`` (m, the whole block), or ``net_file=`` (then no grid argument);
-``route_file=None``; ``reward="queue"`` (``"wait"``, ``"pressure"``); ``delta_time=5``,
+``route_file=None``; ``begin_time=0`` (s: the simulated time the episode starts at, for a
+``route_file`` whose demand starts later); ``reward="queue"`` (``"wait"``, ``"pressure"``); ``delta_time=5``,
 ``yellow_time=3``, ``min_green=5`` (s); ``time_to_teleport=-1`` (s; SUMO's
 ``--time-to-teleport``, -1 = never) and ``on_teleport="raise"`` (a teleport raises
 :class:`~cmarl_envs.traffic._sumo.TeleportError`; ``"count"``: counted in the metrics'
@@ -205,6 +206,7 @@ class TrafficGridTask(BatchedTask):
         turn_lane_length: float | None = None,
         net_file: str | os.PathLike | None = None,
         route_file: str | os.PathLike | None = None,
+        begin_time: int = 0,
         reward: str = "queue",
         delta_time: int = 5,
         yellow_time: int = 3,
@@ -255,6 +257,14 @@ class TrafficGridTask(BatchedTask):
                 0 if turn_lanes is None else turn_lanes,
                 turn_lane_length,
             )
+        if begin_time < 0 or int(begin_time) != begin_time:
+            raise ValueError(f"begin_time={begin_time!r}: expected a whole number of seconds >= 0")
+        if begin_time and route_file is None:
+            raise ValueError(
+                f"begin_time={begin_time}: the generated demand starts at 0; begin_time is for a route_file "
+                "whose demand starts later (e.g. RESCO's cologne scenarios at 25200 s)"
+            )
+        self.begin_time = int(begin_time)
         if route_file is not None:
             route_file = os.fspath(route_file)
             if not os.path.exists(route_file):
@@ -366,7 +376,7 @@ class TrafficGridTask(BatchedTask):
         n, L = self.n_agents, self.n_lanes_max
         self.green = np.zeros(n, np.int64)
         self.green_elapsed = np.full(n, self.min_green)  # free to switch at the start
-        self.time = 0
+        self.time = self.begin_time
         self.loaded = False
         self.next_vehicle = 0
         self.density = np.zeros((n, L))
@@ -426,6 +436,7 @@ class TrafficGridTask(BatchedTask):
             self.sim = _sumo.open_simulation(self.backend, self.tracked_lanes)
             self._finalizer = _sumo.release_on_collect(self, self.sim)
         options = ["-n", self.network.net_file, "-r", self.route_file, "--seed", str(self.seed)]
+        options += ["--begin", str(self.begin_time)]
         options += ["--time-to-teleport", f"{self.time_to_teleport:g}", *_sumo.BASE_OPTIONS]
         try:
             self.sim.load(options)
@@ -547,7 +558,7 @@ class TrafficGridTask(BatchedTask):
 
     def state(self, observations: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
         obs = self.observations() if observations is None else observations
-        clock = np.array([[self.time / self.horizon_seconds]], np.float32)
+        clock = np.array([[(self.time - self.begin_time) / self.horizon_seconds]], np.float32)
         return np.concatenate([self.by_agent(obs).reshape(1, -1), clock], axis=1)
 
     def team_reward(self) -> NDArray[np.float64]:

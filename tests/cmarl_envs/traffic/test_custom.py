@@ -63,6 +63,32 @@ def test_route_file_context_is_only_the_sumo_seed(custom_net):
     test.close()
 
 
+def test_begin_time_starts_the_episode_where_the_demand_starts(custom_net, tmp_path):
+    net, routes = custom_net
+    late = tmp_path / "late.rou.xml"  # the same flows, from t = 1000 s on
+    late.write_text(open(routes).read().replace('begin="0" end="3600"', 'begin="1000" end="3600"'))
+
+    def run(**kwargs):
+        env = grid_v0.parallel_env(net_file=net, route_file=str(late), max_cycles=20, **kwargs)
+        env.reset(seed=0)
+        clocks = [env.state()[-1]]
+        while env.agents:
+            _, _, _, _, infos = env.step({a: 0 for a in env.agents})
+            clocks.append(env.state()[-1])
+        env.close()
+        return infos["agent_0"]["episode"], clocks, env.task.time
+
+    at_zero, _, _ = run()
+    assert at_zero["departed"] == 0  # 100 s from t = 0: the late demand never starts
+    late_start, clocks, end = run(begin_time=1000)
+    assert late_start["departed"] > 20 and end == 1100
+    assert clocks[0] == 0.0 and clocks[-1] == pytest.approx(1.0)  # the state's clock counts from begin_time
+    with pytest.raises(ValueError, match="begin_time"):
+        cmarl_envs.make("traffic_grid3x4", begin_time=100)  # generated demand starts at 0
+    with pytest.raises(ValueError, match="begin_time"):
+        grid_v0.parallel_env(net_file=net, route_file=routes, begin_time=-5)
+
+
 def test_route_file_on_the_generated_grid(custom_net, tmp_path):
     path = tmp_path / "grid.rou.xml"
     path.write_text(
