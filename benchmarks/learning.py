@@ -13,7 +13,8 @@ every episode (the situation CAID's identities are for).
 Each run writes ``<out>/<task>__<algo>__s<seed>.json`` and is skipped when that file exists,
 so the benchmark can be run in pieces; runs go ``--jobs`` at a time, one torch thread each.
 ``--report`` (also done after the runs) writes ``docs/results.md`` and its plot
-``docs/results_learning.png`` from whatever JSON files there are (needs matplotlib, in the
+``docs/results_learning.png`` from whatever JSON files there are (with another ``--out``,
+``results.md`` and the plot go into that folder instead) (needs matplotlib, in the
 ``bench`` extra).
 
     python benchmarks/learning.py --steps 100000 --jobs 2
@@ -44,6 +45,7 @@ TASKS: dict[str, tuple[str, dict[str, Any], str | None]] = {
     "protoss_5_vs_5": ("cmarl_envs/Protoss5Vs5-v0", {"permute_agents": True}, "battle_won_mean"),
 }
 EVAL_SEED, TEST_SEED = 10_000, 20_000
+DEFAULT_OUT = ROOT / "benchmarks" / "results" / "learning"
 
 
 def commit() -> str:
@@ -117,9 +119,6 @@ def run_one(job: tuple[str, str, int, dict[str, Any]]) -> dict[str, Any]:
     eval_env = vec(task, 8)
     curve: list[dict[str, float]] = []
 
-    def evaluate(env, episodes: int, seed: int) -> dict[str, float]:
-        return model.evaluate(episodes, env=env, seed=seed)
-
     class Curve(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
@@ -128,16 +127,18 @@ def run_one(job: tuple[str, str, int, dict[str, Any]]) -> dict[str, Any]:
         def _on_step(self) -> bool:
             if self.num_timesteps >= self.next:
                 self.next += cfg["eval_every"]
-                curve.append({"steps": self.num_timesteps, **evaluate(eval_env, cfg["eval_episodes"], EVAL_SEED)})
+                curve.append(
+                    {"steps": self.num_timesteps, **model.evaluate(cfg["eval_episodes"], env=eval_env, seed=EVAL_SEED)}
+                )
             return True
 
     start = time.perf_counter()
     model.learn(cfg["steps"], callback=Curve())
     train_time = time.perf_counter() - start
-    curve.append({"steps": model.num_timesteps, **evaluate(eval_env, cfg["eval_episodes"], EVAL_SEED)})
-    final_train = evaluate(eval_env, cfg["final_episodes"], EVAL_SEED + 1)
+    curve.append({"steps": model.num_timesteps, **model.evaluate(cfg["eval_episodes"], env=eval_env, seed=EVAL_SEED)})
+    final_train = model.evaluate(cfg["final_episodes"], env=eval_env, seed=EVAL_SEED + 1)
     test_env = vec(task, 8, "test")
-    final_test = evaluate(test_env, cfg["final_episodes"], TEST_SEED)
+    final_test = model.evaluate(cfg["final_episodes"], env=test_env, seed=TEST_SEED)
     for env in (eval_env, test_env, model.get_env()):
         env.close()
     return {
@@ -271,11 +272,13 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=16)
     parser.add_argument("--final-episodes", type=int, default=64)
     parser.add_argument("--jobs", type=int, default=2, help="runs at a time, each in its own process")
-    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "learning")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="where the runs' JSON files go")
     parser.add_argument("--report", action="store_true", help="only write docs/results.md from existing runs")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    doc, plot = ROOT / "docs" / "results.md", ROOT / "docs" / "results_learning.png"
+    # The project's page only from the project's runs: a scratch --out gets its report beside its runs.
+    docs = ROOT / "docs" if args.out.resolve() == DEFAULT_OUT.resolve() else args.out
+    doc, plot = docs / "results.md", docs / "results_learning.png"
     if not args.report:
         cfg = {k: getattr(args, k) for k in ("steps", "eval_every", "eval_episodes", "final_episodes")}
         cfg.update(out=str(args.out), commit=commit())

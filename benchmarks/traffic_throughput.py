@@ -30,6 +30,7 @@ The issue's bar: ours at least 1.5 times sumo-rl, and our overhead at most 20 %.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import platform
@@ -46,12 +47,7 @@ LABELS = {"raw": "raw SUMO (own programs)", "sumo-rl": "sumo-rl SumoEnvironment"
 
 def lucas_files() -> tuple[str, str]:
     """sumo-rl's 4x4-Lucas net and its 4x4c1c2c1c2 routes, from the installed package."""
-    try:
-        import importlib.util
-
-        spec = importlib.util.find_spec("sumo_rl")
-    except ImportError:
-        spec = None
+    spec = importlib.util.find_spec("sumo_rl")
     if spec is None or spec.origin is None:
         raise SystemExit("sumo-rl is not installed: pip install sumo-rl==1.4.5 (or the project's bench extra)")
     nets = Path(spec.origin).parent / "nets" / "4x4-Lucas"

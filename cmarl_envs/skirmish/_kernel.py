@@ -557,6 +557,21 @@ def env_step(team, utype, pos, hp, shield, cooldown, energy, since, actions, n_a
 
 
 # ------------------------------------------------------------------- observations, state, mask
+@inline
+def _seen_unit(o, c, j, uj, vis, me, sight, dist, rel_x, rel_y, health, shield_frac, shields, hk):
+    """Unit ``j``'s slot at ``o[c + 1:]`` in an observation (its first entry, availability, is the caller's):
+    distance, relative x and y, health, shield, type one-hot; zeros unless seen (``vis``) by a live agent (``me``)."""
+    o[c + 1] = ((dist[j] / sight) * vis) * me
+    o[c + 2] = ((rel_x[j] / sight) * vis) * me
+    o[c + 3] = ((rel_y[j] / sight) * vis) * me
+    o[c + 4] = (health[j] * vis) * me
+    if shields:
+        o[c + 5] = (shield_frac[j] * vis) * me
+    slot = uj % 3
+    for t in range(3):
+        o[c + 4 + hk + t] = ((1.0 if t == slot else 0.0) * vis) * me
+
+
 @jit
 def observe(team, utype, pos, hp, shield, cooldown, energy, last_actions, agent_to_entity, n_allies, shields, tab, k,  # noqa: C901
             obs, state, mask):  # fmt: skip
@@ -628,15 +643,7 @@ def observe(team, utype, pos, hp, shield, cooldown, energy, last_actions, agent_
                 vis = 1.0 if (alive[i] and alive[j] and dist[j] < sight) else 0.0
                 c = 4 + e * f
                 o[c] = ((1.0 if can else 0.0) * vis) * me
-                o[c + 1] = ((dist[j] / sight) * vis) * me
-                o[c + 2] = ((rel_x[j] / sight) * vis) * me
-                o[c + 3] = ((rel_y[j] / sight) * vis) * me
-                o[c + 4] = (health[j] * vis) * me
-                if shields:
-                    o[c + 5] = (shield_frac[j] * vis) * me
-                slot = uj % 3
-                for t in range(3):
-                    o[c + 4 + hk + t] = ((1.0 if t == slot else 0.0) * vis) * me
+                _seen_unit(o, c, j, uj, vis, me, sight, dist, rel_x, rel_y, health, shield_frac, shields, hk)
                 if can:
                     mk[N_MOVES + e] = 1
             # other allies, in entity order
@@ -647,15 +654,7 @@ def observe(team, utype, pos, hp, shield, cooldown, energy, last_actions, agent_
                 vis = 1.0 if (alive[i] and alive[j] and dist[j] < sight) else 0.0
                 c = base + q * f
                 o[c] = (vis * vis) * me
-                o[c + 1] = ((dist[j] / sight) * vis) * me
-                o[c + 2] = ((rel_x[j] / sight) * vis) * me
-                o[c + 3] = ((rel_y[j] / sight) * vis) * me
-                o[c + 4] = (health[j] * vis) * me
-                if shields:
-                    o[c + 5] = (shield_frac[j] * vis) * me
-                slot = uj % 3
-                for t in range(3):
-                    o[c + 4 + hk + t] = ((1.0 if t == slot else 0.0) * vis) * me
+                _seen_unit(o, c, j, uj, vis, me, sight, dist, rel_x, rel_y, health, shield_frac, shields, hk)
             # own
             c = base + (n - 1) * f
             o[c] = health[i] * me

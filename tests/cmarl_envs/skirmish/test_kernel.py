@@ -56,6 +56,12 @@ from cmarl_envs.skirmish.sim import (
 FIELDS = ("pos", "hp", "shield", "cooldown", "energy", "since_damage")
 
 
+def assert_same_values(ours: Battle, ref: Battle, what: str) -> None:
+    """Every state array of the two battles equal in value (-0.0 equals 0.0 here)."""
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(ours, f), getattr(ref, f), err_msg=f"{f} {what}")
+
+
 def reference_step(bt: Battle, kind, direction, target, ticks: int) -> None:
     orders = _RefOrders(bt, kind, direction, target)
     for _ in range(ticks):
@@ -228,8 +234,7 @@ def test_kernel_matches_the_reference_bit_for_bit(seed):
         ticks = int(rng.choice([1, 8]))
         sim.step(ours, *orders, ticks=ticks)
         reference_step(ref, *orders, ticks=ticks)
-        for f in FIELDS:
-            np.testing.assert_array_equal(getattr(ours, f), getattr(ref, f), err_msg=f"{f} after step {step}")
+        assert_same_values(ours, ref, f"after step {step}")
 
 
 def test_kernel_rereads_state_changed_between_steps():
@@ -245,8 +250,7 @@ def test_kernel_rereads_state_changed_between_steps():
         if step == 10:
             for bt in (ours, ref):
                 bt.place(1, np.full(8, U.ZEALOT.index), np.full((8, 2), 16.0) + np.arange(8)[:, None] * 0.1)
-        for f in FIELDS:
-            np.testing.assert_array_equal(getattr(ours, f), getattr(ref, f), err_msg=f"{f} after step {step}")
+        assert_same_values(ours, ref, f"after step {step}")
 
 
 def test_kernel_matches_the_reference_on_a_large_batch():
@@ -258,8 +262,7 @@ def test_kernel_matches_the_reference_on_a_large_batch():
         orders = random_orders(rng, 60, 20)
         sim.step(ours, *orders)
         reference_step(ref, *orders, ticks=sim.TICKS_PER_STEP)
-        for f in FIELDS:
-            np.testing.assert_array_equal(getattr(ours, f), getattr(ref, f), err_msg=f"{f} after step {step}")
+        assert_same_values(ours, ref, f"after step {step}")
 
 
 def bits(a: NDArray) -> NDArray:
