@@ -6,25 +6,23 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from caid_algo.caid.attention import attention, project_t
+
 
 def encoder_layer_forward(layer: nn.TransformerEncoderLayer, x: torch.Tensor) -> torch.Tensor:
-    """``layer(x)`` for a post-norm, ReLU, dropout-free, batch-first layer, without ``nn.MultiheadAttention``'s copies.
+    """``layer(x)`` for a post-norm, ReLU, dropout-free layer, on token-major input, with CAID's attention.
 
-    The packed query/key/value projection is one product, split by views into the
-    ``[N, h, L, dh]`` layout that ``scaled_dot_product_attention`` reads (the module's own
-    path transposes to sequence-first, packs ``[3, L, N, D]`` and copies, forward and
-    backward). The attention kernel, the projections and the norms are the module's, so the
-    values are the same (tested to 0 difference on CPU).
+    The packed query/key/value projection is one product that lands in the feature-major
+    layout :func:`~caid_algo.caid.attention.attention` reads; the projections and norms are the
+    module's, so the values are those of ``layer`` on the batch-first tokens (tested).
 
-    :param x: ``[N, L, D]``. :return: ``[N, L, D]``.
+    :param x: ``[L, N, D]`` (token, sequence, channel). :return: ``[L, N, D]``.
     """
     sa = layer.self_attn
-    n, length, d = x.shape
-    h = sa.num_heads
-    qkv = F.linear(x, sa.in_proj_weight, sa.in_proj_bias)  # [N, L, 3D]
-    q, k, v = qkv.view(n, length, 3, h, d // h).permute(2, 0, 3, 1, 4).unbind(0)  # [N, h, L, dh] each
-    att = F.scaled_dot_product_attention(q, k, v).transpose(1, 2).reshape(n, length, d)  # [N, L, D]
-    x = layer.norm1(x + sa.out_proj(att))
+    length, n, d = x.shape
+    qkv = project_t(x.reshape(length * n, d), sa.in_proj_weight, sa.in_proj_bias).view(3, d, length, n)
+    att = attention(*qkv.unbind(0), sa.num_heads)  # [D, L, N]
+    x = layer.norm1(x + sa.out_proj(att.reshape(d, length * n).T).view(length, n, d))
     return layer.norm2(x + layer.linear2(F.relu(layer.linear1(x))))
 
 
@@ -56,7 +54,8 @@ class ContextualStateEncoder(nn.Module):
         :return: the encoded tokens ``[N, n + 1, D]`` (the decoder's memory) and ``c_hat`` ``[N, D]``,
             the state token's encoding.
         """
-        memory = torch.cat([self.state_proj(state).unsqueeze(1), self.obs_proj(obs)], dim=1)  # [N, n + 1, D]
+        # token-major [n + 1, N, D], so that each token's rows are contiguous for the attention's layout
+        tokens = torch.cat([self.state_proj(state).unsqueeze(0), self.obs_proj(obs.transpose(0, 1))], dim=0)
         for layer in self.encoder.layers:
-            memory = encoder_layer_forward(layer, memory)  # [N, n + 1, D]
-        return memory, memory[:, 0]
+            tokens = encoder_layer_forward(layer, tokens)
+        return tokens.transpose(0, 1), tokens[0]  # [N, n + 1, D] (a view), [N, D]

@@ -2,49 +2,10 @@
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import nn
 
-
-def _project(mha: nn.MultiheadAttention, x: torch.Tensor, part: int) -> torch.Tensor:
-    """The query (0), key (1) or value (2) projection of ``mha``: ``[N, L, D]``."""
-    d = x.shape[-1]
-    w, b = mha.in_proj_weight[part * d : (part + 1) * d], mha.in_proj_bias[part * d : (part + 1) * d]
-    return nn.functional.linear(x, w, b)
-
-
-def _project_kv(mha: nn.MultiheadAttention, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The key and value projections of ``mha`` in one product: two ``[N, L, D]``."""
-    d = x.shape[-1]
-    kv = nn.functional.linear(x, mha.in_proj_weight[d:], mha.in_proj_bias[d:])  # [N, L, 2D]
-    return kv[..., :d], kv[..., d:]
-
-
-def _head_sum(d_model: int, n_heads: int, device: torch.device) -> torch.Tensor:
-    """The 0/1 matrix ``[D, h]`` that sums a width-D vector over each head's ``dh`` channels."""
-    dh = d_model // n_heads
-    return (torch.arange(d_model, device=device).unsqueeze(1) // dh == torch.arange(n_heads, device=device)).float()
-
-
-def _attend_one(
-    mha: nn.MultiheadAttention, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, g: torch.Tensor | None = None
-) -> torch.Tensor:
-    """Attention of one query position, as broadcast products rather than many tiny matmuls.
-
-    The per-head dot products are one ``[N L, D] @ [D, h]`` product with the head-sum matrix
-    (faster on CPU than a reduction over ``dh`` or batched ``[1, dh] @ [dh, L]`` matmuls).
-
-    :param q: ``[N, 1, D]``. :param k: ``[N, L, D]``. :param v: ``[N, L, D]``.
-    :param g: :func:`_head_sum` of this size, if already built.
-    :return: ``mha``'s output ``[N, 1, D]``.
-    """
-    d = q.shape[-1]
-    g = _head_sum(d, mha.num_heads, q.device) if g is None else g  # [D, h]
-    att = torch.softmax((q * k) @ (g / math.sqrt(d // mha.num_heads)), dim=1)  # [N, L, h]
-    out = ((att @ g.T) * v).sum(dim=1, keepdim=True)  # [N, 1, D]
-    return mha.out_proj(out)  # [N, 1, D]
+from caid_algo.caid.attention import attention, project_t
 
 
 class _CausalDecoderLayer(nn.Module):
@@ -67,23 +28,27 @@ class _CausalDecoderLayer(nn.Module):
         """:param x: the new position ``[N, 1, D]``. :param cache: this layer's keys and values (updated).
         :param memory: ``[N, M, D]``. :return: the new position's output ``[N, 1, D]``.
         """
-        d = x.shape[-1]
-        sa = self.self_attn
+        n, _, d = x.shape
+        sa, ca = self.self_attn, self.cross_attn
+        x = x.reshape(n, d)
         if not cache:  # the first position: its own key and value only, and the memory's (kept for later positions)
-            cache["mem_k"], cache["mem_v"] = _project_kv(self.cross_attn, memory)  # [N, M, D]
-            cache["k"], cache["v"] = _project_kv(sa, x)  # [N, 1, D] each
-            cache["g"] = _head_sum(d, sa.num_heads, x.device)  # built once per decoding (both attentions: same size)
+            m = memory.shape[1]
+            tokens = memory.transpose(0, 1).reshape(m * n, d)  # token-major (free for the encoder's output)
+            kv = project_t(tokens, ca.in_proj_weight[d:], ca.in_proj_bias[d:]).view(2, d, m, n)
+            cache["mem_k"], cache["mem_v"] = kv.unbind(0)  # [D, M, N] each
+            kv = project_t(x, sa.in_proj_weight[d:], sa.in_proj_bias[d:]).view(2, d, 1, n)
+            cache["k"], cache["v"] = kv.unbind(0)  # [D, 1, N] each
             # one position: the softmax is exactly 1, the output exactly its value
-            att_out = sa.out_proj(cache["v"])
+            att = cache["v"]
         else:  # query, key and value of the new position in one product
-            q, k, v = nn.functional.linear(x, sa.in_proj_weight, sa.in_proj_bias).split(d, dim=-1)  # [N, 1, D] each
-            cache["k"] = torch.cat([cache["k"], k], dim=1)  # [N, a + 1, D]
+            q, k, v = project_t(x, sa.in_proj_weight, sa.in_proj_bias).view(3, d, 1, n).unbind(0)  # [D, 1, N]
+            cache["k"] = torch.cat([cache["k"], k], dim=1)  # [D, a + 1, N]
             cache["v"] = torch.cat([cache["v"], v], dim=1)
-            att_out = _attend_one(sa, q, cache["k"], cache["v"], cache["g"])
-        x = self.norm1(x + att_out)
-        q = _project(self.cross_attn, x, 0)
-        x = self.norm2(x + _attend_one(self.cross_attn, q, cache["mem_k"], cache["mem_v"], cache["g"]))
-        return self.norm3(x + self.ff(x))
+            att = attention(q, cache["k"], cache["v"], sa.num_heads)
+        x = self.norm1(x + sa.out_proj(att.reshape(d, n).T))
+        q = project_t(x, ca.in_proj_weight[:d], ca.in_proj_bias[:d]).view(d, 1, n)
+        x = self.norm2(x + ca.out_proj(attention(q, cache["mem_k"], cache["mem_v"], ca.num_heads).reshape(d, n).T))
+        return self.norm3(x + self.ff(x)).unsqueeze(1)
 
 
 class AgentIdentityDecoder(nn.Module):

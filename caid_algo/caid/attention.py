@@ -1,0 +1,189 @@
+"""Multi-head attention over many short sequences, in a feature-major layout, for CAID's Transformers.
+
+CAID attends over n + 1 tokens (a handful) for every step of every sampled episode (about
+10^4 sequences per update). PyTorch's CPU attention kernels pay a fixed cost per sequence and
+head that dwarfs the arithmetic at that size (``scaled_dot_product_attention`` spends about 5x
+longer than the whole product and softmax take). Here the batch is the innermost, contiguous
+axis, ``[D, L, N]``: a compiled (numba) loop then runs each product, the softmax and its
+backward as one vector over the batch, with no per-sequence overhead. On other devices, or
+dtypes numba does not handle, :func:`attention` is ``scaled_dot_product_attention``: the same
+values.
+
+The layout comes for free from the projections: ``W x^T + b`` of token-major inputs
+``[L * N, D]`` is already ``[D, L, N]`` (:func:`project_t`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba
+import numpy as np
+import torch
+from numba import njit, prange
+from torch.nn import functional as F
+
+#: batch chunks of one kernel call, shared among numba's threads
+_CHUNKS = 32
+_KERNEL_DTYPES = (torch.float32, torch.float64)
+
+
+@njit(cache=True, fastmath=True, parallel=True, boundscheck=False)
+def _forward_kernel(  # noqa: C901 (a compiled loop nest)
+    q: np.ndarray, k: np.ndarray, v: np.ndarray, n_heads: int, scale: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``softmax(q k^T * scale) v`` per head; q ``[D, Lq, N]``, k, v ``[D, Lk, N]``.
+
+    :return: the output ``[D, Lq, N]`` and the attention weights ``[h, Lq, Lk, N]`` (for the backward).
+    """
+    d, lq, n = q.shape
+    lk = k.shape[1]
+    dh = d // n_heads
+    out = np.zeros((d, lq, n), q.dtype)
+    p = np.empty((n_heads, lq, lk, n), q.dtype)
+    size = (n + _CHUNKS - 1) // _CHUNKS
+    for chunk in prange(_CHUNKS):
+        lo = chunk * size
+        hi = min(n, lo + size)
+        w = hi - lo
+        if w <= 0:
+            continue
+        top = np.empty(w, q.dtype)
+        total = np.empty(w, q.dtype)
+        for a in range(n_heads):
+            for i in range(lq):
+                top[:] = -np.inf
+                for j in range(lk):
+                    s = p[a, i, j, lo:hi]
+                    s[:] = 0
+                    for c in range(a * dh, (a + 1) * dh):
+                        qc, kc = q[c, i, lo:hi], k[c, j, lo:hi]
+                        for x in range(w):
+                            s[x] += qc[x] * kc[x]
+                    for x in range(w):
+                        s[x] *= scale
+                        top[x] = max(top[x], s[x])
+                total[:] = 0
+                for j in range(lk):
+                    s = p[a, i, j, lo:hi]
+                    for x in range(w):
+                        s[x] = np.exp(s[x] - top[x])
+                        total[x] += s[x]
+                for x in range(w):
+                    total[x] = 1 / total[x]
+                for j in range(lk):
+                    s = p[a, i, j, lo:hi]
+                    for x in range(w):
+                        s[x] *= total[x]
+                    for c in range(a * dh, (a + 1) * dh):
+                        oc, vc = out[c, i, lo:hi], v[c, j, lo:hi]
+                        for x in range(w):
+                            oc[x] += s[x] * vc[x]
+    return out, p
+
+
+@njit(cache=True, fastmath=True, parallel=True, boundscheck=False)
+def _backward_kernel(
+    q: np.ndarray, k: np.ndarray, v: np.ndarray, p: np.ndarray, grad_out: np.ndarray, scale: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gradients of :func:`_forward_kernel` w.r.t. q, k and v, from the saved weights ``p``.
+
+    ``dV = P^T dO``; ``dS = P * (dO V^T - rowsum(P * dO V^T)) * scale``; ``dQ = dS K``; ``dK = dS^T Q``.
+    """
+    d, lq, n = q.shape
+    n_heads, _, lk, _ = p.shape
+    dh = d // n_heads
+    gq = np.zeros((d, lq, n), q.dtype)
+    gk = np.zeros((d, lk, n), q.dtype)
+    gv = np.zeros((d, lk, n), q.dtype)
+    size = (n + _CHUNKS - 1) // _CHUNKS
+    for chunk in prange(_CHUNKS):
+        lo = chunk * size
+        hi = min(n, lo + size)
+        w = hi - lo
+        if w <= 0:
+            continue
+        dp = np.empty((lk, w), q.dtype)
+        row = np.empty(w, q.dtype)
+        for a in range(n_heads):
+            for i in range(lq):
+                row[:] = 0
+                for j in range(lk):
+                    pj, dpj = p[a, i, j, lo:hi], dp[j]
+                    dpj[:] = 0
+                    for c in range(a * dh, (a + 1) * dh):
+                        goc, vc, gvc = grad_out[c, i, lo:hi], v[c, j, lo:hi], gv[c, j, lo:hi]
+                        for x in range(w):
+                            dpj[x] += goc[x] * vc[x]
+                            gvc[x] += pj[x] * goc[x]
+                    for x in range(w):
+                        row[x] += pj[x] * dpj[x]
+                for j in range(lk):
+                    pj, dpj = p[a, i, j, lo:hi], dp[j]
+                    for x in range(w):
+                        dpj[x] = pj[x] * (dpj[x] - row[x]) * scale
+                    for c in range(a * dh, (a + 1) * dh):
+                        kc, qc, gqc, gkc = k[c, j, lo:hi], q[c, i, lo:hi], gq[c, i, lo:hi], gk[c, j, lo:hi]
+                        for x in range(w):
+                            gqc[x] += dpj[x] * kc[x]
+                            gkc[x] += dpj[x] * qc[x]
+    return gq, gk, gv
+
+
+def _use_torch_threads() -> None:
+    """Give the kernels as many threads as torch has (``torch.set_num_threads`` governs both)."""
+    numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
+
+
+class _KernelAttention(torch.autograd.Function):
+    """:func:`_forward_kernel` and :func:`_backward_kernel` as an autograd function (CPU tensors)."""
+
+    @staticmethod
+    def forward(ctx: Any, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, n_heads: int) -> torch.Tensor:
+        scale = 1.0 / math.sqrt(q.shape[0] // n_heads)
+        q, k, v = (x.detach().contiguous() for x in (q, k, v))
+        _use_torch_threads()
+        out, p = _forward_kernel(q.numpy(), k.numpy(), v.numpy(), n_heads, scale)
+        ctx.save_for_backward(q, k, v, torch.from_numpy(p))
+        ctx.scale = scale
+        return torch.from_numpy(out)
+
+    @staticmethod
+    def backward(ctx: Any, grad_out: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        q, k, v, p = ctx.saved_tensors
+        _use_torch_threads()
+        grads = _backward_kernel(q.numpy(), k.numpy(), v.numpy(), p.numpy(), grad_out.contiguous().numpy(), ctx.scale)
+        return (*(torch.from_numpy(g) for g in grads), None)
+
+
+def _sdpa(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, n_heads: int) -> torch.Tensor:
+    """:func:`attention` through ``scaled_dot_product_attention`` (any device)."""
+    d, lq, n = q.shape
+    dh = d // n_heads
+
+    def heads(x: torch.Tensor) -> torch.Tensor:  # [D, L, N] -> [N, h, L, dh]
+        return x.reshape(n_heads, dh, x.shape[1], n).permute(3, 0, 2, 1)
+
+    out = F.scaled_dot_product_attention(heads(q), heads(k), heads(v))  # [N, h, Lq, dh]
+    return out.permute(1, 3, 2, 0).reshape(d, lq, n)
+
+
+def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, n_heads: int) -> torch.Tensor:
+    """Multi-head scaled dot-product attention (no mask, no dropout) of N independent sequences.
+
+    :param q: queries ``[D, Lq, N]`` (channel ``c`` belongs to head ``c // (D / n_heads)``,
+        as in ``nn.MultiheadAttention``).
+    :param k: keys ``[D, Lk, N]``.
+    :param v: values ``[D, Lk, N]``.
+    :param n_heads: h, dividing D.
+    :return: the heads' outputs, concatenated: ``[D, Lq, N]`` (before the output projection).
+    """
+    if q.device.type == "cpu" and q.dtype in _KERNEL_DTYPES and q.dtype == k.dtype == v.dtype:
+        return _KernelAttention.apply(q, k, v, n_heads)
+    return _sdpa(q, k, v, n_heads)
+
+
+def project_t(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """``F.linear(x, weight, bias)`` transposed: ``[D_out, M]`` from ``x`` ``[M, D_in]``, in one product."""
+    return torch.addmm(bias.unsqueeze(1), weight, x.T)

@@ -1,0 +1,55 @@
+"""CAID's compiled attention kernel equals ``scaled_dot_product_attention``, forward and backward."""
+
+import pytest
+import torch
+
+from caid_algo.caid.attention import _sdpa, attention, project_t
+
+
+def _inputs(d, lq, lk, n, dtype=torch.float32, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return [torch.randn(d, length, n, generator=g, dtype=dtype, requires_grad=True) for length in (lq, lk, lk)]
+
+
+@pytest.mark.parametrize(
+    ("d", "heads", "lq", "lk", "n"),
+    [(32, 4, 5, 5, 1000), (32, 4, 1, 5, 333), (16, 2, 1, 1, 7), (24, 3, 3, 7, 3), (8, 1, 4, 2, 65)],
+)
+def test_kernel_equals_sdpa_values_and_gradients(d, heads, lq, lk, n):
+    q, k, v = _inputs(d, lq, lk, n)
+    weights = torch.randn(d, lq, n, generator=torch.Generator().manual_seed(1))
+    ours, ref = attention(q, k, v, heads), _sdpa(q, k, v, heads)
+    assert ours.shape == (d, lq, n)
+    torch.testing.assert_close(ours, ref, atol=1e-6, rtol=1e-5)
+    got = torch.autograd.grad((ours * weights).sum(), (q, k, v))
+    expected = torch.autograd.grad((ref * weights).sum(), (q, k, v))
+    for a, b in zip(got, expected, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+
+
+def test_kernel_passes_gradcheck_in_float64():
+    q, k, v = _inputs(8, 3, 4, 5, dtype=torch.float64)
+    assert torch.autograd.gradcheck(lambda a, b, c: attention(a, b, c, 2), (q, k, v))
+
+
+def test_kernel_on_views_and_an_empty_batch():
+    # q, k and v as slices of one packed projection, as the encoder passes them
+    x, weight, bias = torch.randn(6 * 11, 16), torch.randn(48, 16), torch.randn(48)
+    qkv = project_t(x, weight, bias).view(3, 16, 6, 11)
+    torch.testing.assert_close(qkv.reshape(48, 66).T, torch.nn.functional.linear(x, weight, bias))
+    torch.testing.assert_close(attention(*qkv.unbind(0), 4), _sdpa(*qkv.unbind(0), 4), atol=1e-6, rtol=1e-5)
+    empty = attention(*(torch.zeros(16, 3, 0) for _ in range(3)), 4)
+    assert empty.shape == (16, 3, 0)
+
+
+def test_kernel_is_the_same_bit_for_bit_at_any_thread_count():
+    q, k, v = _inputs(32, 5, 5, 500)
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        one = attention(q, k, v, 4)
+        torch.set_num_threads(2)
+        two = attention(q, k, v, 4)
+    finally:
+        torch.set_num_threads(threads)
+    assert torch.equal(one, two)
