@@ -1,15 +1,17 @@
 """Env steps per second of ``learn`` for QMIX and CAID on the same task, in one run.
 
-Both use the Table 2 defaults (8 envs, batch 128 episodes, one update per 8 episodes). The
-first ``warmup`` steps fill the buffer past one batch (no timing); the timed part then runs
-``steps`` more env steps, collection and updates together.
+Both use the Table 2 defaults (8 envs, batch 128 episodes, one update per 8 episodes). Each
+model first runs ``warmup`` steps, filling the buffer past one batch (no timing). Then the two
+take turns, ``rounds`` times, each running ``steps`` more env steps of ``learn`` (collection and
+updates together), in the order QMIX-CAID, then CAID-QMIX, and so on, so that a slow spell of
+the machine falls on both. The ratio is taken within each round; the median round is reported.
 
-    python benchmarks/training_throughput.py --env cmarl_envs/Balance-v0 --steps 20000
+    python benchmarks/training_throughput.py --env cmarl_envs/Balance-v0 --steps 12000 --rounds 3
 
-Prints the machine's load average (other jobs on the same cores slow both), steps/s for each,
-the time of one bare update (``train()`` alone, best of 3), CAID's
-wall-time ratio to QMIX (the issue's bar: <= 1.5), and the
-implied wall time of ``CAID(env).learn(1_000_000)`` (the bar: <= 30 minutes).
+Prints the machine's load average (other jobs on the same cores slow both), steps/s of each
+round, the time of one bare update (``train()`` alone, best of 3, after the last round), CAID's
+wall-time ratio to QMIX (the issue's bar: <= 1.5), and the implied wall time of
+``CAID(env).learn(1_000_000)`` (the bar: <= 30 minutes).
 """
 
 from __future__ import annotations
@@ -17,55 +19,75 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import statistics
 import time
 
 import torch
 
 from caid_algo import CAID, QMIX
+from caid_algo.common.base import ValueDecomposition
 
 
-def measure(cls: type, env: str, warmup: int, steps: int, seed: int) -> tuple[float, float, int, float]:
-    """:return: timed steps/s, seconds per update (collection included), updates done in the timed
-    part, and the fastest of 3 bare updates (``train()`` alone on the filled buffer, less sensitive
-    to other load on the machine)."""
-    model = cls(env, seed=seed)
-    model.learn(warmup)
+def timed_learn(model: ValueDecomposition, steps: int) -> tuple[float, int]:
+    """:return: seconds for ``steps`` more env steps of ``learn``, and the updates done in them."""
     updates = model.n_updates
     start = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
-    wall = time.perf_counter() - start
-    done = model.n_updates - updates
-    bare = []
+    return time.perf_counter() - start, model.n_updates - updates
+
+
+def bare_update(model: ValueDecomposition) -> float:
+    """:return: the fastest of 3 bare updates (``train()`` alone on the filled buffer)."""
+    best = float("inf")
     for _ in range(3):
-        t = time.perf_counter()
+        start = time.perf_counter()
         model.train()
-        bare.append(time.perf_counter() - t)
-    return steps / wall, wall / max(done, 1), done, min(bare)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def load() -> str:
+    return "/".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="cmarl_envs/Balance-v0")
     parser.add_argument("--warmup", type=int, default=14_000, help="steps before timing (> 128 episodes)")
-    parser.add_argument("--steps", type=int, default=20_000, help="timed env steps")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--steps", type=int, default=12_000, help="timed env steps per model and round")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating timed rounds")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's own)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
     device = torch.cuda.get_device_name() if torch.cuda.is_available() else platform.processor() or "cpu"
-    load = "/".join(f"{x:.2f}" for x in os.getloadavg())
-    print(f"# {args.env}, {args.steps} timed steps after {args.warmup}, torch {torch.__version__}, {device}, "
-          f"{args.threads} torch thread(s), {os.cpu_count()} cores, load average {load} (1/5/15 min)")  # fmt: skip
-    results, bare = {}, {}
-    for cls in (QMIX, CAID):
-        sps, per_update, n, bare[cls.__name__] = measure(cls, args.env, args.warmup, args.steps, args.seed)
-        results[cls.__name__] = sps
-        print(f"{cls.__name__:5s} {sps:8.0f} steps/s  ({n} updates, {per_update:.3f} s per update incl. collection, "
-              f"{bare[cls.__name__]:.3f} s per bare update)")  # fmt: skip
-    ratio = results["QMIX"] / results["CAID"]
-    print(f"CAID wall time / QMIX wall time: {ratio:.2f} (bar: <= 1.5); bare update: {bare['CAID'] / bare['QMIX']:.2f}")
-    print(f"CAID learn(1_000_000) at this rate: {1_000_000 / results['CAID'] / 60:.1f} min (bar: <= 30)")
-    print("# load average at the end: " + "/".join(f"{x:.2f}" for x in os.getloadavg()))
+    print(f"# {args.env}, {args.rounds} rounds of {args.steps} timed steps after {args.warmup}, torch "
+          f"{torch.__version__}, {device}, {torch.get_num_threads()} torch thread(s), {os.cpu_count()} cores, "
+          f"load average {load()} (1/5/15 min)")  # fmt: skip
+    models = {cls.__name__: cls(args.env, seed=args.seed) for cls in (QMIX, CAID)}
+    for model in models.values():
+        model.learn(args.warmup)
+    rates: dict[str, list[float]] = {name: [] for name in models}
+    ratios = []
+    for r in range(args.rounds):
+        order = list(models) if r % 2 == 0 else list(reversed(models))
+        walls = {}
+        for name in order:
+            walls[name], updates = timed_learn(models[name], args.steps)
+            rates[name].append(args.steps / walls[name])
+            print(f"round {r + 1} {name:5s} {rates[name][-1]:8.0f} steps/s  ({updates} updates, "
+                  f"{walls[name] / max(updates, 1):.3f} s per update incl. collection)")  # fmt: skip
+        ratios.append(walls["CAID"] / walls["QMIX"])
+        print(f"round {r + 1} CAID wall time / QMIX wall time: {ratios[-1]:.2f}  (load average {load()})")
+    bare = {name: bare_update(model) for name, model in models.items()}
+    print(f"bare update: QMIX {bare['QMIX']:.3f} s, CAID {bare['CAID']:.3f} s ({bare['CAID'] / bare['QMIX']:.2f})")
+    caid_rate = statistics.median(rates["CAID"])
+    print(f"CAID wall time / QMIX wall time, median of {args.rounds} rounds: {statistics.median(ratios):.2f} "
+          f"(rounds: {', '.join(f'{x:.2f}' for x in ratios)}; bar: <= 1.5)")  # fmt: skip
+    print(f"CAID learn(1_000_000) at its median rate ({caid_rate:.0f} steps/s): "
+          f"{1_000_000 / caid_rate / 60:.1f} min (bar: <= 30)")  # fmt: skip
+    print(f"# load average at the end: {load()}")
 
 
 if __name__ == "__main__":

@@ -4,13 +4,14 @@ CAID attends over n + 1 tokens (a handful) for every step of every sampled episo
 10^4 sequences per update). PyTorch's CPU attention kernels pay a fixed cost per sequence and
 head that dwarfs the arithmetic at that size (``scaled_dot_product_attention`` spends about 5x
 longer than the whole product and softmax take). Here the batch is the innermost, contiguous
-axis, ``[D, L, N]``: a compiled (numba) loop then runs each product, the softmax and its
-backward as one vector over the batch, with no per-sequence overhead. On other devices, or
-dtypes numba does not handle, :func:`attention` is ``scaled_dot_product_attention``: the same
-values.
+axis of the queries, keys and values, ``[D, L, N]``: a compiled (numba) loop then runs each
+product, the softmax and its backward as one vector over the batch, with no per-sequence
+overhead. On other devices, or dtypes numba does not handle, :func:`attention` is
+``scaled_dot_product_attention``: the same values.
 
 The layout comes for free from the projections: ``W x^T + b`` of token-major inputs
-``[L * N, D]`` is already ``[D, L, N]`` (:func:`project_t`).
+``[L * N, D]`` is already ``[D, L, N]`` (:func:`project_t`). The output comes back in
+token-major rows ``[L, N, D]``, which the output projection reads as is.
 """
 
 from __future__ import annotations
@@ -35,12 +36,13 @@ def _forward_kernel(  # noqa: C901 (a compiled loop nest)
 ) -> tuple[np.ndarray, np.ndarray]:
     """``softmax(q k^T * scale) v`` per head; q ``[D, Lq, N]``, k, v ``[D, Lk, N]``.
 
-    :return: the output ``[D, Lq, N]`` and the attention weights ``[h, Lq, Lk, N]`` (for the backward).
+    :return: the output in token-major rows ``[Lq, N, D]`` (what the output projection reads) and
+        the attention weights ``[h, Lq, Lk, N]`` (for the backward).
     """
     d, lq, n = q.shape
     lk = k.shape[1]
     dh = d // n_heads
-    out = np.zeros((d, lq, n), q.dtype)
+    out = np.empty((lq, n, d), q.dtype)
     p = np.empty((n_heads, lq, lk, n), q.dtype)
     size = (n + _CHUNKS - 1) // _CHUNKS
     for chunk in prange(_CHUNKS):
@@ -51,6 +53,7 @@ def _forward_kernel(  # noqa: C901 (a compiled loop nest)
             continue
         top = np.empty(w, q.dtype)
         total = np.empty(w, q.dtype)
+        acc = np.empty((dh, w), q.dtype)  # one head's output for the chunk, batch-contiguous
         for a in range(n_heads):
             for i in range(lq):
                 top[:] = -np.inf
@@ -72,24 +75,30 @@ def _forward_kernel(  # noqa: C901 (a compiled loop nest)
                         total[x] += s[x]
                 for x in range(w):
                     total[x] = 1 / total[x]
+                acc[:] = 0
                 for j in range(lk):
                     s = p[a, i, j, lo:hi]
                     for x in range(w):
                         s[x] *= total[x]
-                    for c in range(a * dh, (a + 1) * dh):
-                        oc, vc = out[c, i, lo:hi], v[c, j, lo:hi]
+                    for c in range(dh):
+                        ac, vc = acc[c], v[a * dh + c, j, lo:hi]
                         for x in range(w):
-                            oc[x] += s[x] * vc[x]
+                            ac[x] += s[x] * vc[x]
+                for x in range(w):
+                    for c in range(dh):
+                        out[i, lo + x, a * dh + c] = acc[c, x]
     return out, p
 
 
 @njit(cache=True, fastmath=True, parallel=True, boundscheck=False)
-def _backward_kernel(
+def _backward_kernel(  # noqa: C901 (a compiled loop nest)
     q: np.ndarray, k: np.ndarray, v: np.ndarray, p: np.ndarray, grad_out: np.ndarray, scale: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gradients of :func:`_forward_kernel` w.r.t. q, k and v, from the saved weights ``p``.
 
     ``dV = P^T dO``; ``dS = P * (dO V^T - rowsum(P * dO V^T)) * scale``; ``dQ = dS K``; ``dK = dS^T Q``.
+
+    :param grad_out: ``[Lq, N, D]``, as the output.
     """
     d, lq, n = q.shape
     n_heads, _, lk, _ = p.shape
@@ -106,14 +115,18 @@ def _backward_kernel(
             continue
         dp = np.empty((lk, w), q.dtype)
         row = np.empty(w, q.dtype)
+        go = np.empty((dh, w), q.dtype)  # one head's output gradient for the chunk, batch-contiguous
         for a in range(n_heads):
             for i in range(lq):
+                for x in range(w):
+                    for c in range(dh):
+                        go[c, x] = grad_out[i, lo + x, a * dh + c]
                 row[:] = 0
                 for j in range(lk):
                     pj, dpj = p[a, i, j, lo:hi], dp[j]
                     dpj[:] = 0
-                    for c in range(a * dh, (a + 1) * dh):
-                        goc, vc, gvc = grad_out[c, i, lo:hi], v[c, j, lo:hi], gv[c, j, lo:hi]
+                    for c in range(dh):
+                        goc, vc, gvc = go[c], v[a * dh + c, j, lo:hi], gv[a * dh + c, j, lo:hi]
                         for x in range(w):
                             dpj[x] += goc[x] * vc[x]
                             gvc[x] += pj[x] * goc[x]
@@ -166,7 +179,7 @@ def _sdpa(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, n_heads: int) -> to
         return x.reshape(n_heads, dh, x.shape[1], n).permute(3, 0, 2, 1)
 
     out = F.scaled_dot_product_attention(heads(q), heads(k), heads(v))  # [N, h, Lq, dh]
-    return out.permute(1, 3, 2, 0).reshape(d, lq, n)
+    return out.permute(2, 0, 1, 3).reshape(lq, n, d)
 
 
 def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, n_heads: int) -> torch.Tensor:
@@ -177,7 +190,8 @@ def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, n_heads: int) -
     :param k: keys ``[D, Lk, N]``.
     :param v: values ``[D, Lk, N]``.
     :param n_heads: h, dividing D.
-    :return: the heads' outputs, concatenated: ``[D, Lq, N]`` (before the output projection).
+    :return: the heads' outputs, concatenated, in token-major rows: ``[Lq, N, D]`` (what the
+        output projection reads).
     """
     if q.device.type == "cpu" and q.dtype in _KERNEL_DTYPES and q.dtype == k.dtype == v.dtype:
         return _KernelAttention.apply(q, k, v, n_heads)

@@ -21,8 +21,8 @@ def encoder_layer_forward(layer: nn.TransformerEncoderLayer, x: torch.Tensor) ->
     sa = layer.self_attn
     length, n, d = x.shape
     qkv = project_t(x.reshape(length * n, d), sa.in_proj_weight, sa.in_proj_bias).view(3, d, length, n)
-    att = attention(*qkv.unbind(0), sa.num_heads)  # [D, L, N]
-    x = layer.norm1(x + sa.out_proj(att.reshape(d, length * n).T).view(length, n, d))
+    att = attention(*qkv.unbind(0), sa.num_heads)  # [L, N, D]
+    x = layer.norm1(x + sa.out_proj(att))
     return layer.norm2(x + layer.linear2(F.relu(layer.linear1(x))))
 
 

@@ -8,6 +8,20 @@ from torch import nn
 from caid_algo.caid.attention import attention, project_t
 
 
+def _draw(p: torch.Tensor) -> torch.Tensor:
+    """One index per row of ``p`` ``[N, n]``, drawn with probability ``p`` (rows sum to 1; zeros are never drawn).
+
+    By the inverse CDF from one uniform per row: the first index whose cumulative sum reaches
+    ``u * total``, ``u`` in (0, 1]. The same law as ``torch.multinomial(p, 1)`` at a fraction of
+    its cost (which draws an exponential per entry).
+
+    :return: ``[N, 1]`` long.
+    """
+    cdf = p.cumsum(-1)  # [N, n]
+    threshold = (1.0 - torch.rand(p.shape[0], 1, device=p.device, dtype=p.dtype)) * cdf[:, -1:]  # (0, total]
+    return (cdf < threshold).sum(-1, keepdim=True)
+
+
 class _CausalDecoderLayer(nn.Module):
     """A post-norm Transformer decoder layer run one position at a time.
 
@@ -39,15 +53,15 @@ class _CausalDecoderLayer(nn.Module):
             kv = project_t(x, sa.in_proj_weight[d:], sa.in_proj_bias[d:]).view(2, d, 1, n)
             cache["k"], cache["v"] = kv.unbind(0)  # [D, 1, N] each
             # one position: the softmax is exactly 1, the output exactly its value
-            att = cache["v"]
+            att = cache["v"].reshape(d, n).T
         else:  # query, key and value of the new position in one product
             q, k, v = project_t(x, sa.in_proj_weight, sa.in_proj_bias).view(3, d, 1, n).unbind(0)  # [D, 1, N]
             cache["k"] = torch.cat([cache["k"], k], dim=1)  # [D, a + 1, N]
             cache["v"] = torch.cat([cache["v"], v], dim=1)
-            att = attention(q, cache["k"], cache["v"], sa.num_heads)
-        x = self.norm1(x + sa.out_proj(att.reshape(d, n).T))
+            att = attention(q, cache["k"], cache["v"], sa.num_heads).reshape(n, d)
+        x = self.norm1(x + sa.out_proj(att))
         q = project_t(x, ca.in_proj_weight[:d], ca.in_proj_bias[:d]).view(d, 1, n)
-        x = self.norm2(x + ca.out_proj(attention(q, cache["mem_k"], cache["mem_v"], ca.num_heads).reshape(d, n).T))
+        x = self.norm2(x + ca.out_proj(attention(q, cache["mem_k"], cache["mem_v"], ca.num_heads).reshape(n, d)))
         return self.norm3(x + self.ff(x)).unsqueeze(1)
 
 
@@ -93,7 +107,7 @@ class AgentIdentityDecoder(nn.Module):
             # Eqs. 3-4: softmax over the identities still free
             p = torch.softmax(self.head(h[:, 0]).masked_fill(taken, -torch.inf), dim=-1)  # [N, n]
             # Eq. 5: draw (or take greedily) an identity
-            idx = torch.multinomial(p.detach(), 1) if sample else p.detach().argmax(-1, keepdim=True)  # [N, 1]
+            idx = _draw(p.detach()) if sample else p.detach().argmax(-1, keepdim=True)  # [N, 1]
             hard = torch.zeros_like(p).scatter_(-1, idx, 1.0)  # [N, n]
             # Eq. 8: straight-through one-hot
             identity = hard + p - p.detach()

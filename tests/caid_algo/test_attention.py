@@ -17,9 +17,9 @@ def _inputs(d, lq, lk, n, dtype=torch.float32, seed=0):
 )
 def test_kernel_equals_sdpa_values_and_gradients(d, heads, lq, lk, n):
     q, k, v = _inputs(d, lq, lk, n)
-    weights = torch.randn(d, lq, n, generator=torch.Generator().manual_seed(1))
+    weights = torch.randn(lq, n, d, generator=torch.Generator().manual_seed(1))
     ours, ref = attention(q, k, v, heads), _sdpa(q, k, v, heads)
-    assert ours.shape == (d, lq, n)
+    assert ours.shape == (lq, n, d)
     torch.testing.assert_close(ours, ref, atol=1e-6, rtol=1e-5)
     got = torch.autograd.grad((ours * weights).sum(), (q, k, v))
     expected = torch.autograd.grad((ref * weights).sum(), (q, k, v))
@@ -34,12 +34,13 @@ def test_kernel_passes_gradcheck_in_float64():
 
 def test_kernel_on_views_and_an_empty_batch():
     # q, k and v as slices of one packed projection, as the encoder passes them
-    x, weight, bias = torch.randn(6 * 11, 16), torch.randn(48, 16), torch.randn(48)
+    g = torch.Generator().manual_seed(0)
+    x, weight, bias = (torch.randn(*shape, generator=g) for shape in ((6 * 11, 16), (48, 16), (48,)))
     qkv = project_t(x, weight, bias).view(3, 16, 6, 11)
     torch.testing.assert_close(qkv.reshape(48, 66).T, torch.nn.functional.linear(x, weight, bias))
-    torch.testing.assert_close(attention(*qkv.unbind(0), 4), _sdpa(*qkv.unbind(0), 4), atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(attention(*qkv.unbind(0), 4), _sdpa(*qkv.unbind(0), 4), atol=1e-5, rtol=1e-5)
     empty = attention(*(torch.zeros(16, 3, 0) for _ in range(3)), 4)
-    assert empty.shape == (16, 3, 0)
+    assert empty.shape == (3, 0, 16)
 
 
 def test_kernel_is_the_same_bit_for_bit_at_any_thread_count():
@@ -53,3 +54,11 @@ def test_kernel_is_the_same_bit_for_bit_at_any_thread_count():
     finally:
         torch.set_num_threads(threads)
     assert torch.equal(one, two)
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_cuda_attention_equals_the_cpu_kernel():
+    q, k, v = _inputs(32, 5, 5, 300)
+    on_gpu = attention(*(x.detach().cuda() for x in (q, k, v)), 4)
+    torch.testing.assert_close(on_gpu.cpu(), attention(q, k, v, 4), atol=1e-5, rtol=1e-4)

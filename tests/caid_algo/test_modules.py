@@ -204,3 +204,15 @@ def test_encoder_and_cached_decoder_equal_the_plain_transformer_forms(n, layers)
     for ours, ref in zip(new[5], old[5]):  # per layer, in the same parameter order (attention, feed-forward, norms)
         for a, b in zip(ours, ref, strict=True):
             torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+
+
+def test_identity_draws_follow_the_masked_probabilities():
+    from caid_algo.caid.identity import _draw
+
+    torch.manual_seed(0)
+    p = torch.tensor([[0.0, 0.2, 0.0, 0.8], [0.5, 0.0, 0.5, 0.0], [0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0]])
+    idx = _draw(p.repeat(20_000, 1)).view(20_000, 4)  # [draw, row]
+    for row in range(4):
+        freq = torch.bincount(idx[:, row], minlength=4).float() / 20_000
+        assert (freq[p[row] == 0] == 0).all()  # a taken identity is never drawn
+        torch.testing.assert_close(freq, p[row], atol=0.015, rtol=0)
