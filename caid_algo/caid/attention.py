@@ -22,15 +22,61 @@ from typing import Any
 import numba
 import numpy as np
 import torch
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.extending import intrinsic, overload
 from torch.nn import functional as F
 
 #: batch chunks of one kernel call, shared among numba's threads
 _CHUNKS = 32
 _KERNEL_DTYPES = (torch.float32, torch.float64)
+#: LLVM fast-math flags short of ``nnan``/``ninf`` (a NaN or inf input still comes out as NaN, not as a number)
+#: and of ``reassoc`` (which would undo the exp's range reduction); the loops vectorise over the batch without them
+_FASTMATH = {"nsz", "contract", "afn", "arcp"}
 
 
-@njit(cache=True, fastmath=True, parallel=True, boundscheck=False)
+@intrinsic
+def _int32_bits_as_float32(typingctx: Any, bits: Any) -> Any:
+    """Reinterpret an int32's bits as a float32 (LLVM ``bitcast``: vectorises, unlike ``ldexp``)."""
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.bitcast(args[0], ir.FloatType())
+
+    return types.float32(types.int32), codegen
+
+
+def _exp(x: float) -> float:
+    """``exp`` inside the kernels: exact for float64, :func:`_exp_float32` for float32."""
+    return np.exp(x)
+
+
+@overload(_exp, inline="always")
+def _exp_overload(x):  # type: ignore[no-untyped-def]  (numba matches its signature to the stub's: no annotations)
+    if x != types.float32:
+        return lambda x: np.exp(x)
+
+    def _exp_float32(x):  # type: ignore[no-untyped-def]
+        # Cephes' expf: exp(x) = 2^k exp(r), |r| <= ln2 / 2 (Cody-Waite reduction), exp(r) by a degree-7
+        # polynomial; relative error under 1e-7 (one float32 ulp), for the x <= 0 of a max-subtracted
+        # softmax. numba's own float32 exp is a scalar libm call, about 10x slower here.
+        if x < np.float32(-87.0):  # exp underflows to about 1e-38; NaN passes on to the polynomial
+            x = np.float32(-87.0)
+        k = np.floor(x * np.float32(1.44269504088896341) + np.float32(0.5))
+        r = x - k * np.float32(0.693359375)
+        r = r - k * np.float32(-2.12194440e-4)
+        p = np.float32(1.9875691500e-4)
+        p = p * r + np.float32(1.3981999507e-3)
+        p = p * r + np.float32(8.3334519073e-3)
+        p = p * r + np.float32(4.1665795894e-2)
+        p = p * r + np.float32(1.6666665459e-1)
+        p = p * r + np.float32(5.0000001201e-1)
+        p = p * (r * r) + r + np.float32(1.0)
+        return p * _int32_bits_as_float32(np.int32((np.int32(k) + np.int32(127)) << np.int32(23)))
+
+    return _exp_float32
+
+
+@njit(cache=True, fastmath=_FASTMATH, parallel=True, boundscheck=False)
 def _forward_kernel(  # noqa: C901 (a compiled loop nest)
     q: np.ndarray, k: np.ndarray, v: np.ndarray, n_heads: int, scale: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -71,7 +117,7 @@ def _forward_kernel(  # noqa: C901 (a compiled loop nest)
                 for j in range(lk):
                     s = p[a, i, j, lo:hi]
                     for x in range(w):
-                        s[x] = np.exp(s[x] - top[x])
+                        s[x] = _exp(s[x] - top[x])
                         total[x] += s[x]
                 for x in range(w):
                     total[x] = 1 / total[x]
@@ -90,7 +136,7 @@ def _forward_kernel(  # noqa: C901 (a compiled loop nest)
     return out, p
 
 
-@njit(cache=True, fastmath=True, parallel=True, boundscheck=False)
+@njit(cache=True, fastmath=_FASTMATH, parallel=True, boundscheck=False)
 def _backward_kernel(  # noqa: C901 (a compiled loop nest)
     q: np.ndarray, k: np.ndarray, v: np.ndarray, p: np.ndarray, grad_out: np.ndarray, scale: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

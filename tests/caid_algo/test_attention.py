@@ -62,3 +62,34 @@ def test_cuda_attention_equals_the_cpu_kernel():
     q, k, v = _inputs(32, 5, 5, 300)
     on_gpu = attention(*(x.detach().cuda() for x in (q, k, v)), 4)
     torch.testing.assert_close(on_gpu.cpu(), attention(q, k, v, 4), atol=1e-5, rtol=1e-4)
+
+
+def test_a_non_finite_input_comes_out_non_finite():
+    # the kernel's fast exp must not turn a NaN score into a number (the learner's finite-loss check relies on it)
+    q, k, v = (x.detach() for x in _inputs(8, 2, 3, 40))
+    q[:, 0, 5] = float("nan")
+    k[:, 1, 7] = float("inf")
+    out = attention(q, k, v, 2)  # [Lq, N, D]
+    assert out[0, 5].isnan().all() and not out[1, 5].isnan().any()
+    assert not torch.isfinite(out[:, 7]).all()
+    assert torch.isfinite(out[:, [i for i in range(40) if i not in (5, 7)]]).all()
+
+
+def test_fast_exp_matches_exp_to_a_float32_ulp():
+    import numpy as np
+    from numba import njit
+
+    from caid_algo.caid.attention import _exp
+
+    @njit
+    def apply(x):
+        out = np.empty_like(x)
+        for i in range(x.shape[0]):
+            out[i] = _exp(x[i])
+        return out
+
+    x = -np.linspace(0.0, 80.0, 100_001).astype(np.float32)
+    ref = np.exp(x.astype(np.float64))
+    assert (np.abs(apply(x) - ref) / ref).max() < 2e-7
+    assert apply(np.array([-200.0, 0.0], np.float32))[1] == 1.0
+    np.testing.assert_allclose(apply(x.astype(np.float64)), ref, rtol=1e-15)  # float64: libm's exp
