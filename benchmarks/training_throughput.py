@@ -4,7 +4,8 @@ Both use the Table 2 defaults (8 envs, batch 128 episodes, one update per 8 epis
 model first runs ``warmup`` steps, filling the buffer past one batch (no timing). Then the two
 take turns, ``rounds`` times, each running ``steps`` more env steps of ``learn`` (collection and
 updates together), in the order QMIX-CAID, then CAID-QMIX, and so on, so that a slow spell of
-the machine falls on both. The ratio is taken within each round; the median round is reported.
+the machine falls on both. The ratio is taken within each round; the median round and the
+ratio of the summed wall times are reported.
 
     python benchmarks/training_throughput.py --env cmarl_envs/Balance-v0 --steps 12000 --rounds 3
 
@@ -69,12 +70,14 @@ def main() -> None:
     for model in models.values():
         model.learn(args.warmup)
     rates: dict[str, list[float]] = {name: [] for name in models}
+    total = dict.fromkeys(models, 0.0)
     ratios = []
     for r in range(args.rounds):
         order = list(models) if r % 2 == 0 else list(reversed(models))
         walls = {}
         for name in order:
             walls[name], updates = timed_learn(models[name], args.steps)
+            total[name] += walls[name]
             rates[name].append(args.steps / walls[name])
             print(f"round {r + 1} {name:5s} {rates[name][-1]:8.0f} steps/s  ({updates} updates, "
                   f"{walls[name] / max(updates, 1):.3f} s per update incl. collection)")  # fmt: skip
@@ -84,7 +87,8 @@ def main() -> None:
     print(f"bare update: QMIX {bare['QMIX']:.3f} s, CAID {bare['CAID']:.3f} s ({bare['CAID'] / bare['QMIX']:.2f})")
     caid_rate = statistics.median(rates["CAID"])
     print(f"CAID wall time / QMIX wall time, median of {args.rounds} rounds: {statistics.median(ratios):.2f} "
-          f"(rounds: {', '.join(f'{x:.2f}' for x in ratios)}; bar: <= 1.5)")  # fmt: skip
+          f"(rounds: {', '.join(f'{x:.2f}' for x in ratios)}); all rounds pooled: {total['CAID'] / total['QMIX']:.2f} "
+          "(bar: <= 1.5)")  # fmt: skip
     print(f"CAID learn(1_000_000) at its median rate ({caid_rate:.0f} steps/s): "
           f"{1_000_000 / caid_rate / 60:.1f} min (bar: <= 30)")  # fmt: skip
     print(f"# load average at the end: {load()}")
