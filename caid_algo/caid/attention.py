@@ -76,6 +76,14 @@ def _exp_overload(x):  # type: ignore[no-untyped-def]  (numba matches its signat
     return _exp_float32
 
 
+@njit(inline="always")
+def _chunk_bounds(n: int, chunk: int) -> tuple[int, int]:
+    """The batch range ``[lo, hi)`` of ``chunk`` (of :data:`_CHUNKS`), possibly empty."""
+    size = (n + _CHUNKS - 1) // _CHUNKS
+    lo = min(n, chunk * size)
+    return lo, min(n, lo + size)
+
+
 @njit(cache=True, fastmath=_FASTMATH, parallel=True, boundscheck=False)
 def _forward_kernel(  # noqa: C901 (a compiled loop nest)
     q: np.ndarray, k: np.ndarray, v: np.ndarray, n_heads: int, scale: float
@@ -90,10 +98,8 @@ def _forward_kernel(  # noqa: C901 (a compiled loop nest)
     dh = d // n_heads
     out = np.empty((lq, n, d), q.dtype)
     p = np.empty((n_heads, lq, lk, n), q.dtype)
-    size = (n + _CHUNKS - 1) // _CHUNKS
     for chunk in prange(_CHUNKS):
-        lo = chunk * size
-        hi = min(n, lo + size)
+        lo, hi = _chunk_bounds(n, chunk)
         w = hi - lo
         if w <= 0:
             continue
@@ -152,10 +158,8 @@ def _backward_kernel(  # noqa: C901 (a compiled loop nest)
     gq = np.zeros((d, lq, n), q.dtype)
     gk = np.zeros((d, lk, n), q.dtype)
     gv = np.zeros((d, lk, n), q.dtype)
-    size = (n + _CHUNKS - 1) // _CHUNKS
     for chunk in prange(_CHUNKS):
-        lo = chunk * size
-        hi = min(n, lo + size)
+        lo, hi = _chunk_bounds(n, chunk)
         w = hi - lo
         if w <= 0:
             continue
