@@ -99,13 +99,7 @@ def test_cached_decoder_layer_equals_a_causal_transformer_decoder_layer():
     torch.manual_seed(0)
     d, heads, n = 16, 4, 5
     ours = _CausalDecoderLayer(d, heads)
-    ref = torch.nn.TransformerDecoderLayer(d, heads, 2 * d, dropout=0.0, batch_first=True)
-    ref.self_attn.load_state_dict(ours.self_attn.state_dict())
-    ref.multihead_attn.load_state_dict(ours.cross_attn.state_dict())
-    ref.linear1.load_state_dict(ours.ff[0].state_dict())
-    ref.linear2.load_state_dict(ours.ff[2].state_dict())
-    for i in (1, 2, 3):
-        getattr(ref, f"norm{i}").load_state_dict(getattr(ours, f"norm{i}").state_dict())
+    ref = _reference_layer(ours)
     tgt, memory = torch.randn(3, n, d), torch.randn(3, 4, d)
     causal = torch.nn.Transformer.generate_square_subsequent_mask(n)
     expected = ref(tgt, memory, tgt_mask=causal)
@@ -126,20 +120,22 @@ def test_every_decoder_parameter_learns_with_more_agents_and_the_last_identity_i
     torch.testing.assert_close(probs[:, -1], 1.0 - ids[:, :-1].detach().sum(1).round())
 
 
+def _reference_layer(ours):
+    """An ``nn.TransformerDecoderLayer`` copy of one cached decoder layer (the plain, uncached form)."""
+    d = ours.norm1.normalized_shape[0]
+    ref = torch.nn.TransformerDecoderLayer(d, ours.self_attn.num_heads, 2 * d, dropout=0.0, batch_first=True)
+    ref.self_attn.load_state_dict(ours.self_attn.state_dict())
+    ref.multihead_attn.load_state_dict(ours.cross_attn.state_dict())
+    ref.linear1.load_state_dict(ours.ff[0].state_dict())
+    ref.linear2.load_state_dict(ours.ff[2].state_dict())
+    for i in (1, 2, 3):
+        getattr(ref, f"norm{i}").load_state_dict(getattr(ours, f"norm{i}").state_dict())
+    return ref
+
+
 def _reference_layers(dec):
-    """``nn.TransformerDecoderLayer`` copies of the decoder's cached layers (the plain, uncached form)."""
-    refs = []
-    for ours in dec.layers:
-        d = ours.norm1.normalized_shape[0]
-        ref = torch.nn.TransformerDecoderLayer(d, ours.self_attn.num_heads, 2 * d, dropout=0.0, batch_first=True)
-        ref.self_attn.load_state_dict(ours.self_attn.state_dict())
-        ref.multihead_attn.load_state_dict(ours.cross_attn.state_dict())
-        ref.linear1.load_state_dict(ours.ff[0].state_dict())
-        ref.linear2.load_state_dict(ours.ff[2].state_dict())
-        for i in (1, 2, 3):
-            getattr(ref, f"norm{i}").load_state_dict(getattr(ours, f"norm{i}").state_dict())
-        refs.append(ref)
-    return refs
+    """Copies of all the decoder's layers."""
+    return [_reference_layer(ours) for ours in dec.layers]
 
 
 def _reference_decode(dec, refs, memory):
