@@ -204,8 +204,9 @@ class _KernelAttention(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx: Any, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, n_heads: int) -> torch.Tensor:
-        scale = 1.0 / math.sqrt(q.shape[0] // n_heads)
         q, k, v = (x.detach().contiguous() for x in (q, k, v))
+        # in the inputs' dtype: a float64 scale would turn the float32 kernel's loops into conversions
+        scale = q.numpy().dtype.type(1.0 / math.sqrt(q.shape[0] // n_heads))
         _use_torch_threads()
         out, p = _forward_kernel(q.numpy(), k.numpy(), v.numpy(), n_heads, scale)
         ctx.save_for_backward(q, k, v, torch.from_numpy(p))
