@@ -9,7 +9,7 @@ from torch import nn
 
 from caid_algo.caid.encoder import ContextualStateEncoder
 from caid_algo.caid.identity import AgentIdentityDecoder
-from caid_algo.caid.learner import IDENTITY_MODES, caid_regulate
+from caid_algo.caid.learner import IDENTITY_MODES, TARGET_IDENTITY_MODES, caid_regulate
 from caid_algo.caid.regulator import ActionRegulator
 from caid_algo.common.base import ValueDecomposition
 from caid_algo.common.buffer import EpisodeBatch
@@ -35,6 +35,12 @@ class CAID(ValueDecomposition):
         ``"index"`` (fixed by agent index), ``"random"`` (a random permutation per episode) or
         ``"none"`` (w/o AI: no identities, no regulator).
     :param contextual_state: feed ``s_hat = (s, c_hat)`` to the mixer; False is w/o CS (the mixer sees ``s``).
+    :param regulator_init: how the action regulator's w and b start (the paper is silent):
+        ``"unit"`` (``|w| = 1, b = 0`` for every identity: CAID starts as its mixer alone) or
+        ``"default"`` (PyTorch's init). See ``docs/algorithm.md``, "The pilot".
+    :param target_identities: the identities of the target pass (the paper is silent):
+        ``"sampled"`` (drawn anew, as the online pass) or ``"greedy"`` (the most likely ones, which
+        keeps the sampling noise out of the TD target). Only read with ``identities="sampled"``.
     :param obs_agent_id: append the one-hot agent index to the agent input (default True, as PyMARL2
         and the baselines, so that CAID's non-CAID settings equal QMIX's).
     :param kwargs: the hyperparameters of :class:`~caid_algo.common.base.ValueDecomposition`.
@@ -49,18 +55,26 @@ class CAID(ValueDecomposition):
         mixer: str = "qmix",
         identities: str = "sampled",
         contextual_state: bool = True,
+        regulator_init: str = "default",
+        target_identities: str = "sampled",
         **kwargs: Any,
     ) -> None:
         if mixer not in self.mixer_aliases:
             raise ValueError(f"unknown mixer {mixer!r}; valid: {sorted(self.mixer_aliases)}")
         if identities not in IDENTITY_MODES:
             raise ValueError(f"unknown identities mode {identities!r}; valid: {list(IDENTITY_MODES)}")
+        if regulator_init not in ActionRegulator.INITS:
+            raise ValueError(f"unknown regulator_init {regulator_init!r}; valid: {list(ActionRegulator.INITS)}")
+        if target_identities not in TARGET_IDENTITY_MODES:
+            raise ValueError(f"unknown target_identities {target_identities!r}; valid: {list(TARGET_IDENTITY_MODES)}")
+        self.regulator_init, self.target_identities = regulator_init, target_identities
         self.mixer_name, self.identities, self.contextual_state = mixer, identities, contextual_state
         self.mixer_class = self.mixer_aliases[mixer]
         super().__init__(env, **kwargs)
 
     def _extra_hparams(self) -> dict[str, Any]:
-        return {"mixer": self.mixer_name, "identities": self.identities, "contextual_state": self.contextual_state}
+        return {"mixer": self.mixer_name, "identities": self.identities, "contextual_state": self.contextual_state,
+                "regulator_init": self.regulator_init, "target_identities": self.target_identities}  # fmt: skip
 
     def _sizes(self) -> tuple[int, int, int]:
         pk = self.policy_kwargs
@@ -79,12 +93,16 @@ class CAID(ValueDecomposition):
         if self.identities in ("sampled", "greedy"):
             modules["decoder"] = AgentIdentityDecoder(d.n_agents, d_model, heads, layers)
         if self.identities != "none":
-            modules["regulator"] = ActionRegulator(d.n_agents)
+            modules["regulator"] = ActionRegulator(d.n_agents, self.regulator_init)
         return modules
 
     def _regulate(
         self, qs: torch.Tensor, batch: EpisodeBatch, modules: nn.ModuleDict
     ) -> tuple[torch.Tensor, torch.Tensor]:
         # the online pass feeds Q_tot of the actions taken (steps t), the target pass the bootstrap (steps t + 1)
-        steps = "next" if modules is self.target else "current"
-        return caid_regulate(qs, batch, modules, self.identities, self.contextual_state, steps)
+        target = modules is self.target
+        steps = "next" if target else "current"
+        identities = self.identities
+        if target and identities == "sampled" and self.target_identities == "greedy":
+            identities = "greedy"
+        return caid_regulate(qs, batch, modules, identities, self.contextual_state, steps)

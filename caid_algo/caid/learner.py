@@ -8,6 +8,7 @@ from torch import nn
 from caid_algo.common.buffer import EpisodeBatch
 
 IDENTITY_MODES = ("sampled", "greedy", "index", "random", "none")
+TARGET_IDENTITY_MODES = ("sampled", "greedy")  # how the target pass of identities="sampled" picks its own
 
 
 def episode_identities(
