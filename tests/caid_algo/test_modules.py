@@ -212,3 +212,49 @@ def test_identity_draws_follow_the_masked_probabilities():
         freq = torch.bincount(idx[:, row], minlength=4).float() / 20_000
         assert (freq[p[row] == 0] == 0).all()  # a taken identity is never drawn
         torch.testing.assert_close(freq, p[row], atol=0.015, rtol=0)
+
+
+def test_unit_regulator_starts_as_the_identity_map():
+    torch.manual_seed(0)
+    qs = torch.randn(16, 4, 9)
+    ids = torch.nn.functional.one_hot(torch.stack([torch.randperm(4) for _ in range(16)]), 4).float()
+    torch.testing.assert_close(ActionRegulator(4, init="unit")(qs, ids), qs, rtol=0, atol=0)
+    # PyTorch's init gives the identities different scales at step 0 (the pilot's "default" arm)
+    scales = ActionRegulator(4, init="default").w(torch.eye(4)).abs().flatten()
+    assert scales.max() > scales.min()
+    with pytest.raises(ValueError, match="regulator init"):
+        ActionRegulator(4, init="ones")
+
+
+def _target_pass_twice(**kwargs):
+    model = CAID(lambda: CoordinationGame(), n_envs=2, batch_size=4, buffer_size=16, seed=0, **kwargs)
+    model.learn(40)
+    batch = model.replay_buffer.sample(4)
+    qs = torch.randn(*batch.obs.shape[:3], model.dims.n_actions)
+    with torch.no_grad():
+        return [model._regulate(qs, batch, model.target)[0] for _ in range(2)], model
+
+
+def test_greedy_target_identities_take_the_noise_out_of_the_target_pass():
+    # with 2 agents and fresh weights both identity orders are likely, so sampled target passes differ
+    (a, b), _ = _target_pass_twice(target_identities="sampled", regulator_init="default")
+    assert not torch.equal(a, b)
+    (a, b), model = _target_pass_twice(target_identities="greedy", regulator_init="default")
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    # the online pass still samples
+    batch = model.replay_buffer.sample(4)
+    qs = torch.randn(*batch.obs.shape[:3], model.dims.n_actions)
+    with torch.no_grad():
+        online = [model._regulate(qs, batch, model.online)[0] for _ in range(4)]
+    assert any(not torch.equal(online[0], o) for o in online[1:])
+
+
+def test_caid_open_choices_are_checked_and_saved(tmp_path):
+    with pytest.raises(ValueError, match="regulator_init"):
+        CAID(lambda: CoordinationGame(), regulator_init="zero")
+    with pytest.raises(ValueError, match="target_identities"):
+        CAID(lambda: CoordinationGame(), target_identities="index")
+    model = CAID(lambda: CoordinationGame(), n_envs=2, regulator_init="unit", target_identities="greedy")
+    model.save(tmp_path / "m")
+    loaded = CAID.load(tmp_path / "m.zip")
+    assert (loaded.regulator_init, loaded.target_identities) == ("unit", "greedy")
