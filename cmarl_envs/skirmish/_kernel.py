@@ -1,9 +1,10 @@
-"""The compiled (numba) hot paths of the skirmish family: the combat ticks, the scripted AI,
-the env's orders and reward, and its observations, state and action mask.
+"""The compiled (numba) hot paths of the skirmish family: the combat ticks, the enemy AIs
+(the heuristics and SMACv2's map script), the env's orders and reward, SMACv2's enemy
+spotting (its observation quirk), and the observations, state and action mask.
 
 Everything here loops over battles and units inside compiled code and repeats the numpy
 reference's floating-point operations in the same order (``sim_reference`` for the kernel,
-the numpy getters kept in ``tests/cmarl_envs/skirmish``), so the results are equal bit for
+``ai``, ``spotting`` and ``env_reference`` for the rest), so the results are equal bit for
 bit. Sums that numpy reduces (push-apart, the reward's health totals) use :func:`_np_sum`,
 numpy's pairwise summation.
 
@@ -45,6 +46,9 @@ COLUMNS = (
     "speed",
     "radius",
     "cooldown_norm",
+    "agent_hp",
+    "agent_speed",
+    "regen",
 )
 (
     T_HP,
@@ -71,6 +75,9 @@ COLUMNS = (
     T_SPEED,
     T_RADIUS,
     T_COOLDOWN_NORM,
+    T_AGENT_HP,
+    T_AGENT_SPEED,
+    T_REGEN,
 ) = range(len(COLUMNS))
 
 #: entries of the constants vector.
@@ -91,10 +98,18 @@ CONSTANTS = (
 
 STOP, MOVE, ATTACK, HEAL = 0, 1, 2, 3
 N_MOVES = 6
+#: the enemy AI's codes in ``env_step``: the heuristic difficulties, then SMACv2's map script.
+EASY, NORMAL, HARD, SMACV2 = 0, 1, 2, 3
 
 jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 #: for the pieces of a compiled loop: inlined, so no reference counting of array arguments per call.
 inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+
+
+@inline
+def _max_hp(tab, u, t):
+    """Full health of a unit of type ``u`` on team ``t`` (the agents' copies differ: SMACv2's map)."""
+    return tab[u, T_AGENT_HP] if t == 0 else tab[u, T_HP]
 
 
 @jit
@@ -148,6 +163,8 @@ def step_battles(team, utype, pos, hp, shield, cooldown, energy, since, kind, di
     alive = np.empty(n, np.bool_)
     fire = np.empty(n, np.bool_)
     heal = np.empty(n, np.bool_)
+    burst = np.empty(n, np.bool_)
+    burst_done = np.empty(n, np.bool_)
     dx = np.empty(n)
     dy = np.empty(n)
     raw = np.empty(n)
@@ -155,6 +172,7 @@ def step_battles(team, utype, pos, hp, shield, cooldown, energy, since, kind, di
     amount = np.empty(n)
     received = np.empty(n)
     scale = np.empty(n)
+    full = np.empty(n)
     ground = np.empty(n, np.bool_)
     radius = np.empty(n)
     step_len = np.empty(n)
@@ -173,7 +191,8 @@ def step_battles(team, utype, pos, hp, shield, cooldown, energy, since, kind, di
             reach[i] = tab[u, T_REACH] + tab[u, T_RADIUS] + tab[tu, T_RADIUS]
             ground[i] = tab[u, T_AIR] == 0
             radius[i] = tab[u, T_RADIUS]
-            sl = tab[u, T_SPEED] * dt
+            full[i] = _max_hp(tab, u, team[i])
+            sl = (tab[u, T_AGENT_SPEED] if team[i] == 0 else tab[u, T_SPEED]) * dt
             step_len[i] = sl
             mx[i] = 0.0
             my[i] = 0.0
@@ -235,19 +254,26 @@ def step_battles(team, utype, pos, hp, shield, cooldown, energy, since, kind, di
                     pos[b, i, 1] = pos[b, i, 1] + dy[i]
 
             if any_fire:
-                _damage(b, n, team, utype, pos, hp, shield, since, tgt, alive, fire, target_damage, raw, hits, tab, k)
+                _shots(b, n, team, utype, pos, tgt, alive, fire, target_damage, raw, hits, tab, k)
+                _apply_raw(b, n, utype, hp, shield, since, raw, hits, tab, k)
+                _death_bursts(
+                    b, n, team, utype, pos, hp, shield, since, alive, fire, burst, burst_done, raw, hits, tab, k
+                )
             if any_heal:
+                # a heal needs a healer and a patient alive after this tick's damage: the dead stay dead
                 for i in range(n):
                     received[i] = 0.0
                 for i in range(n):
                     amount[i] = 0.0
+                    if heal[i] and not (hp[b, i] > 0 and hp[b, tgt[i]] > 0):
+                        heal[i] = False
                     if heal[i]:
                         amount[i] = min(tab[utype[b, i], T_DAMAGE] * dt, energy[b, i] * heal_per_energy)
                         received[tgt[i]] += amount[i]
                 for j in range(n):
                     scale[j] = 0.0
                     if received[j] > 0:
-                        scale[j] = min(1.0, (tab[utype[b, j], T_HP] - hp[b, j]) / max(received[j], 1e-9))
+                        scale[j] = min(1.0, (full[j] - hp[b, j]) / max(received[j], 1e-9))
                         hp[b, j] = hp[b, j] + received[j] * scale[j]
                 for i in range(n):
                     if heal[i]:
@@ -262,7 +288,7 @@ def step_battles(team, utype, pos, hp, shield, cooldown, energy, since, kind, di
                             hp[b, i] = 0.0
             for i in range(n):
                 alive[i] = hp[b, i] > 0
-            # shields regenerate 10 s after the last damage; medivac energy
+            # shields regenerate some seconds after the last damage; Zerg health; medivac energy
             delay = k[K_REGEN_DELAY]
             energy_max = k[K_ENERGY_MAX]
             for i in range(n):
@@ -271,6 +297,8 @@ def step_battles(team, utype, pos, hp, shield, cooldown, energy, since, kind, di
                 u = utype[b, i]
                 if alive[i] and sd >= delay:
                     shield[b, i] = min(shield[b, i] + regen_step, tab[u, T_SHIELD])
+                if alive[i] and tab[u, T_REGEN] > 0:
+                    hp[b, i] = min(hp[b, i] + tab[u, T_REGEN] * dt, full[i])
                 if alive[i] and tab[u, T_HEALS] > 0:
                     energy[b, i] = min(energy[b, i] + energy_step, energy_max)
                 else:
@@ -286,7 +314,16 @@ def step_battles(team, utype, pos, hp, shield, cooldown, energy, since, kind, di
 
 
 @inline
-def _damage(b, n, team, utype, pos, hp, shield, since, tgt, alive, fire, target_damage, raw, hits, tab, k):  # noqa: C901
+def _bonus(tab, u, vu):
+    """Attacker type ``u``'s bonus damage per hit against victim type ``vu``."""
+    if (tab[u, T_BONUS_LIGHT] > 0 and tab[vu, T_LIGHT] > 0) or (tab[u, T_BONUS_ARMORED] > 0 and tab[vu, T_ARMORED] > 0):
+        return tab[u, T_BONUS]
+    return 0.0
+
+
+@inline
+def _shots(b, n, team, utype, pos, tgt, alive, fire, target_damage, raw, hits, tab, k):  # noqa: C901
+    """This tick's raw damage and hits per unit: single-target shots, then splash, in attacker order."""
     for j in range(n):
         raw[j] = 0.0
         hits[j] = 0.0
@@ -333,13 +370,13 @@ def _damage(b, n, team, utype, pos, hp, shield, since, tgt, alive, fire, target_
                         across = abs(vx * sy - vy * sx)
                         hit = along <= line_depth + r and across <= size + r
                 if hit:
-                    bonus = 0.0
-                    if (tab[u, T_BONUS_LIGHT] > 0 and tab[vu, T_LIGHT] > 0) or (
-                        tab[u, T_BONUS_ARMORED] > 0 and tab[vu, T_ARMORED] > 0
-                    ):
-                        bonus = tab[u, T_BONUS]
-                    raw[j] += tab[u, T_HITS] * (tab[u, T_DAMAGE] + bonus)
+                    raw[j] += tab[u, T_HITS] * (tab[u, T_DAMAGE] + _bonus(tab, u, vu))
                     hits[j] += tab[u, T_HITS]
+
+
+@inline
+def _apply_raw(b, n, utype, hp, shield, since, raw, hits, tab, k):
+    """Raw damage and hits onto shields, then hit points less armor per hit (at least the minimum)."""
     min_damage = k[K_MIN_DAMAGE]
     for j in range(n):
         rj = raw[j]
@@ -353,6 +390,46 @@ def _damage(b, n, team, utype, pos, hp, shield, since, tgt, alive, fire, target_
                 h = hp[b, j] - loss
                 hp[b, j] = h if h > 0.0 else 0.0
             since[b, j] = 0.0
+
+
+@inline
+def _death_bursts(b, n, team, utype, pos, hp, shield, since, alive, fire, burst, burst_done, raw, hits, tab, k):  # noqa: C901
+    """Banelings killed this tick (not by their own attack) burst where they die, as in SC2.
+
+    Pass by pass: the banelings that died and have not burst yet hit every live ground
+    opponent within their splash radius; banelings those bursts kill burst in the next pass.
+    """
+    for i in range(n):
+        burst_done[i] = False
+    while True:
+        any_burst = False
+        for i in range(n):
+            burst[i] = (
+                alive[i] and not fire[i] and not burst_done[i] and tab[utype[b, i], T_SUICIDE] > 0 and not hp[b, i] > 0
+            )
+            if burst[i]:
+                any_burst = True
+                burst_done[i] = True
+        if not any_burst:
+            return
+        for j in range(n):
+            raw[j] = 0.0
+            hits[j] = 0.0
+        for i in range(n):
+            if not burst[i]:
+                continue
+            u = utype[b, i]
+            ax, ay = pos[b, i, 0], pos[b, i, 1]
+            size = tab[u, T_SPLASH_SIZE]
+            for j in range(n):
+                vu = utype[b, j]
+                if team[j] != team[i] and hp[b, j] > 0 and tab[vu, T_AIR] == 0:
+                    ex = pos[b, j, 0] - ax
+                    ey = pos[b, j, 1] - ay
+                    if math.sqrt(ex * ex + ey * ey) <= size:
+                        raw[j] += tab[u, T_HITS] * (tab[u, T_DAMAGE] + _bonus(tab, u, vu))
+                        hits[j] += tab[u, T_HITS]
+        _apply_raw(b, n, utype, hp, shield, since, raw, hits, tab, k)
 
 
 @inline
@@ -466,7 +543,7 @@ def _scripted(b, n_units, team, utype, pos, hp, shield, goal, side, difficulty, 
                 ddy = pos[b, j, 1] - yi
                 dist = math.sqrt(ddx * ddx + ddy * ddy)
                 if dist < sight:  # the most damaged patient in sight (first on ties), used if damaged
-                    missing = tab[uj, T_HP] - hp[b, j]
+                    missing = _max_hp(tab, uj, team[j]) - hp[b, j]
                     if missing > most_missing:
                         most, most_missing = j, missing
                 if dist < nearest_mate_dist:
@@ -492,6 +569,56 @@ def _scripted(b, n_units, team, utype, pos, hp, shield, goal, side, difficulty, 
             target[b, i] = most if most_missing > 0 else nearest_mate
 
 
+@inline
+def _smacv2(b, n_units, team, utype, pos, hp, side, tab, held, kind, direction, target):  # noqa: C901
+    """The orders of the units of team ``side`` under SMACv2's map script: :func:`cmarl_envs.skirmish.ai.smacv2_orders`.
+
+    ``held`` ``[B, U]`` is each unit's attack target from the script (-1: idle), kept across steps.
+    """
+    inf = np.inf
+    for i in range(n_units):
+        kind[b, i] = STOP
+        direction[b, i] = 0
+        target[b, i] = 0
+        if team[i] != side:
+            continue
+        ui = utype[b, i]
+        if not hp[b, i] > 0 or tab[ui, T_HEALS] > 0:  # the dead, and medivacs (no attack order), stay idle
+            held[b, i] = -1
+            continue
+        t = held[b, i]
+        if t >= 0 and hp[b, t] > 0:  # an order is kept until its target dies
+            kind[b, i] = ATTACK
+            target[b, i] = t
+            continue
+        held[b, i] = -1
+        xi, yi = pos[b, i, 0], pos[b, i, 1]
+        hits_air = tab[ui, T_HITS_AIR] > 0
+        shoot = tab[ui, T_SHOOT_RANGE]
+        closest, closest_dist = -1, inf
+        near, near_dist = -1, inf
+        for j in range(n_units):
+            if team[j] == side or not hp[b, j] > 0:
+                continue
+            ddx = pos[b, j, 0] - xi
+            ddy = pos[b, j, 1] - yi
+            dist = math.sqrt(ddx * ddx + ddy * ddy)
+            ok = hits_air or tab[utype[b, j], T_AIR] == 0
+            if dist < closest_dist:
+                closest, closest_dist = j, dist
+            if ok and dist <= shoot and dist < near_dist:
+                near, near_dist = j, dist
+        if closest < 0:
+            continue
+        if hits_air or tab[utype[b, closest], T_AIR] == 0:  # the script's order: the closest opponent anywhere
+            held[b, i] = closest
+            kind[b, i] = ATTACK
+            target[b, i] = closest
+        elif near >= 0:  # SC2 rejects the order on a flier it cannot hit; idle, it fires at what is in range
+            kind[b, i] = ATTACK
+            target[b, i] = near
+
+
 # ------------------------------------------------------------------------------------- env step
 @inline
 def _enemy_total(b, n_allies, n_units, hp, shield, buf):
@@ -503,12 +630,14 @@ def _enemy_total(b, n_allies, n_units, hp, shield, buf):
 
 
 @jit
-def env_step(team, utype, pos, hp, shield, cooldown, energy, since, actions, n_allies, goal, difficulty, ticks,
+def env_step(team, utype, pos, hp, shield, cooldown, energy, since, actions, n_allies, goal, difficulty, held, ticks,
              max_reward, bonuses, tab, k, kind, direction, target, reward, won, over):  # fmt: skip
     """One env step of every battle: the scripted enemy's and the allies' orders, the ticks, the reward.
 
-    ``actions`` ``[B, n_allies]`` (entity order); ``bonuses`` ``(kill, win, return scale)``;
-    writes ``kind``, ``direction``, ``target`` (the orders) and ``reward``, ``won``, ``over``.
+    ``actions`` ``[B, n_allies]`` (entity order); ``difficulty`` one of :data:`EASY` ..
+    :data:`SMACV2`; ``held`` ``[B, U]`` the targets SMACv2's script holds (updated);
+    ``bonuses`` ``(kill, win, return scale)``; writes ``kind``, ``direction``, ``target``
+    (the orders) and ``reward``, ``won``, ``over``.
     """
     B, n_units = hp.shape
     m = n_units - n_allies
@@ -519,7 +648,10 @@ def env_step(team, utype, pos, hp, shield, cooldown, energy, since, actions, n_a
         before[b] = _enemy_total(b, n_allies, n_units, hp, shield, buf)
         for j in range(m):
             before_alive[b, j] = hp[b, n_allies + j] > 0
-        _scripted(b, n_units, team, utype, pos, hp, shield, goal, 1, difficulty, tab, kind, direction, target)
+        if difficulty == SMACV2:
+            _smacv2(b, n_units, team, utype, pos, hp, 1, tab, held, kind, direction, target)
+        else:
+            _scripted(b, n_units, team, utype, pos, hp, shield, goal, 1, difficulty, tab, kind, direction, target)
         for i in range(n_allies):
             a = actions[b, i]
             medivac = tab[utype[b, i], T_HEALS] > 0
@@ -556,6 +688,60 @@ def env_step(team, utype, pos, hp, shield, cooldown, energy, since, actions, n_a
         over[b] = not allies_fight or not enemies_fight
 
 
+# ------------------------------------------------------------------ SMACv2's observation quirk
+@inline
+def _order_key(seed, t, a):
+    """A pseudo-random uint64 key of agent ``a`` at step ``t`` of an episode (splitmix64's finaliser)."""
+    z = np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15)
+    z = z + np.uint64(t) * np.uint64(0xD1B54A32D192ED03) + np.uint64(a) * np.uint64(0x8CB92BA72F3D8DD7)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+@jit
+def spot_enemies(team, utype, pos, hp, n_allies, rows, spotter, seeds, t, tab, cut):  # noqa: C901
+    """SMACv2's enemy spotting for battles ``rows``: :func:`cmarl_envs.skirmish.spotting.spot_enemies`.
+
+    ``spotter`` ``[B, m]`` the ally that spotted each enemy (-1: none), updated; ``seeds``,
+    ``t`` ``[B]`` the episode's seed and step, which fix the agents' processing order;
+    writes ``cut`` ``[B, n]``: agent ``a`` sees no enemy features before enemy ``cut[b, a]``.
+    """
+    n = n_allies
+    m = hp.shape[1] - n
+    key = np.empty(n, np.uint64)
+    rank = np.empty(n, np.int64)
+    for b in rows:
+        for e in range(m):  # SMACv2's clean-up after a step: marks of dead spotters and dead enemies go
+            s = spotter[b, e]
+            if (s >= 0 and not hp[b, s] > 0) or not hp[b, n + e] > 0:
+                spotter[b, e] = -1
+        for a in range(n):
+            key[a] = _order_key(seeds[b], t[b], a)
+        for a in range(n):  # the agents' processing order (SMACv2 shuffles them per call)
+            r = 0
+            for c in range(n):
+                if key[c] < key[a] or (key[c] == key[a] and c < a):
+                    r += 1
+            rank[a] = r
+            cut[b, a] = 0
+        for e in range(m):
+            if spotter[b, e] >= 0:
+                continue
+            j = n + e
+            first, who = n, -1
+            for a in range(n):
+                if hp[b, a] > 0:
+                    ddx = pos[b, j, 0] - pos[b, a, 0]
+                    ddy = pos[b, j, 1] - pos[b, a, 1]
+                    if math.sqrt(ddx * ddx + ddy * ddy) < tab[utype[b, a], T_SIGHT] and rank[a] < first:
+                        first, who = rank[a], a
+            spotter[b, e] = who
+            for a in range(n):  # processed before the first to see it: enemy e not spotted yet
+                if hp[b, a] > 0 and rank[a] < first:
+                    cut[b, a] = e + 1
+
+
 # ------------------------------------------------------------------- observations, state, mask
 @inline
 def _seen_unit(o, c, j, uj, vis, me, sight, dist, rel_x, rel_y, health, shield_frac, shields, hk):
@@ -573,11 +759,12 @@ def _seen_unit(o, c, j, uj, vis, me, sight, dist, rel_x, rel_y, health, shield_f
 
 
 @jit
-def observe(team, utype, pos, hp, shield, cooldown, energy, last_actions, agent_to_entity, n_allies, shields, tab, k,  # noqa: C901
-            obs, state, mask):  # fmt: skip
+def observe(team, utype, pos, hp, shield, cooldown, energy, last_actions, agent_to_entity, n_allies, shields, cut,  # noqa: C901
+            tab, k, obs, state, mask):  # fmt: skip
     """The env's observations ``[B, n, obs_dim]``, state ``[B, state_dim]`` (by agent name) and mask ``[B, n, A]``.
 
-    The layouts of :class:`cmarl_envs.skirmish.env.SkirmishTask` (its docstring); ``shields`` 0 or 1.
+    The layouts of :class:`cmarl_envs.skirmish.env.SkirmishTask` (its docstring); ``shields`` 0 or 1;
+    ``cut`` ``[B, n]``: agent ``i`` is shown no features of enemies before ``cut[b, i]`` (SMACv2's quirk; zeros: off).
     """
     B, n_units = hp.shape
     n = n_allies
@@ -599,7 +786,7 @@ def observe(team, utype, pos, hp, shield, cooldown, energy, last_actions, agent_
         for j in range(n_units):
             u = utype[b, j]
             alive[j] = hp[b, j] > 0
-            health[j] = hp[b, j] / tab[u, T_HP]
+            health[j] = hp[b, j] / _max_hp(tab, u, team[j])
             shield_frac[j] = shield[b, j] / max(tab[u, T_SHIELD], 1.0)
         for i in range(n):
             ui = utype[b, i]
@@ -640,7 +827,7 @@ def observe(team, utype, pos, hp, shield, cooldown, energy, last_actions, agent_
                 uj = utype[b, j]
                 both = alive[i] and alive[j]
                 can = both and not medivac and (hits_air or tab[uj, T_AIR] == 0) and dist[j] <= shoot
-                vis = 1.0 if (alive[i] and alive[j] and dist[j] < sight) else 0.0
+                vis = 1.0 if (alive[i] and alive[j] and dist[j] < sight and e >= cut[b, i]) else 0.0
                 c = 4 + e * f
                 o[c] = ((1.0 if can else 0.0) * vis) * me
                 _seen_unit(o, c, j, uj, vis, me, sight, dist, rel_x, rel_y, health, shield_frac, shields, hk)

@@ -2,17 +2,24 @@
 
 Difficulties (all deterministic):
 
+* ``"smacv2"`` (default): SMACv2's map script (``MapScript.galaxy`` of ``32x32_flat.SC2Map``,
+  a trigger every 0.5 game seconds, which is one env step): each idle unit is ordered to
+  attack the closest opponent anywhere on the map and keeps that target until it dies
+  (:func:`smacv2_orders`). Medivacs cannot take an attack order and stay idle.
 * ``"easy"``: attack the closest opponent in range, else walk toward the allies' side.
-* ``"normal"`` (default): attack the closest opponent in range, else advance on the nearest
-  visible opponent, else walk toward the allies' side (the issue's rule, SMAX's heuristic).
+* ``"normal"``: attack the closest opponent in range, else advance on the nearest visible
+  opponent, else walk toward the allies' side (SMAX's heuristic; this family's v0 default,
+  which retargets every step).
 * ``"hard"``: as ``"normal"``, but focus the in-range opponent with the least hit points
   plus shields.
 
-Medivacs heal the most damaged non-medivac teammate in sight, else follow the nearest one.
+Under the three heuristics medivacs heal the most damaged non-medivac teammate in sight,
+else follow the nearest one.
 
-The env runs a compiled copy of :func:`scripted_orders` (``_scripted`` in
-:mod:`cmarl_envs.skirmish._kernel`) and of :func:`can_attack` / :func:`can_heal` in its
-action mask; these numpy versions are the reference it is checked against, bit for bit.
+The env runs compiled copies of :func:`smacv2_orders` and :func:`scripted_orders`
+(``_smacv2`` and ``_scripted`` in :mod:`cmarl_envs.skirmish._kernel`) and of
+:func:`can_attack` / :func:`can_heal` in its action mask; these numpy versions are the
+reference it is checked against, bit for bit.
 """
 
 from __future__ import annotations
@@ -20,10 +27,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from cmarl_envs.skirmish import sim
-from cmarl_envs.skirmish.sim import AIR, ATTACK, HEAL, HEALS, HITS_AIR, HP, MOVE, SHOOT_RANGE, SIGHT, STOP, Battle
+from cmarl_envs.skirmish import _kernel, sim
+from cmarl_envs.skirmish.sim import AIR, ATTACK, HEAL, HEALS, HITS_AIR, MOVE, SHOOT_RANGE, SIGHT, STOP, Battle, max_hp
 
-DIFFICULTIES: tuple[str, ...] = ("easy", "normal", "hard")
+#: the enemy AIs, by name; their codes are those of ``_kernel.env_step``.
+DIFFICULTY_CODES = {"easy": _kernel.EASY, "normal": _kernel.NORMAL, "hard": _kernel.HARD, "smacv2": _kernel.SMACV2}
+DIFFICULTIES: tuple[str, ...] = ("smacv2", "easy", "normal", "hard")
+HEURISTICS: tuple[str, ...] = ("easy", "normal", "hard")
 
 
 class _Pairs:
@@ -45,7 +55,7 @@ class _Pairs:
         self.mate = mate
         self.shoot_range = SHOOT_RANGE[ut][:, :, None]
         self.sight = SIGHT[ut][:, :, None]
-        self.max_hp = HP[ut]
+        self.max_hp = max_hp(ut, bt.team)
 
 
 def pairs(bt: Battle) -> _Pairs:
@@ -87,11 +97,12 @@ def scripted_orders(
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
     """``(kind, direction, target)`` ``[B, U]`` orders for the units of team ``side``.
 
+    :param difficulty: one of :data:`HEURISTICS` (for ``"smacv2"`` see :func:`smacv2_orders`).
     :param goal: ``[B, 2]`` where the side walks when it sees no opponent.
     :param dist: ``bt.dist()``, and ``shootable`` ``can_attack(bt, dist)``, when the caller has them.
     """
-    if difficulty not in DIFFICULTIES:
-        raise ValueError(f"difficulty={difficulty!r}: expected one of {DIFFICULTIES}")
+    if difficulty not in HEURISTICS:
+        raise ValueError(f"difficulty={difficulty!r}: expected one of {HEURISTICS}")
     if dist is None:
         dist = bt.dist()
     p = pairs(bt)
@@ -131,6 +142,42 @@ def scripted_orders(
     return np.where(mine, kind, STOP), np.where(mine, direction, 0), np.where(mine, target, 0)
 
 
+def smacv2_orders(
+    bt: Battle, side: int, held: NDArray[np.int64], dist: NDArray[np.float64] | None = None
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """``(kind, direction, target)`` ``[B, U]`` orders of team ``side`` under SMACv2's map script.
+
+    The script (every 0.5 game seconds, one env step) orders each idle unit to attack the
+    opponent closest to it anywhere on the map; the unit keeps that order until its target
+    dies. A medivac cannot take the order and stays idle. Where the closest opponent is a
+    flier the unit cannot hit, SC2 rejects the order: the unit stays idle and, as idle SC2
+    units do, fires at the closest opponent it can hit within its range, if any (not held).
+
+    :param held: ``[B, U]`` each unit's target from the script (-1: none); updated in place.
+    :param dist: ``bt.dist()``, when the caller has it.
+    """
+    if dist is None:
+        dist = bt.dist()
+    B, n = bt.hp.shape
+    p = pairs(bt)
+    alive = bt.alive
+    rows = np.arange(B)[:, None]
+    mine = (bt.team[None, :] == side) & alive & ~p.heals  # [B, U] units that take orders
+    keep = mine & (held >= 0) & alive[rows, np.maximum(held, 0)]
+    opponent = (bt.team[None, :] != bt.team[:, None])[None] & alive[:, None, :]  # [B, U, U]
+    closest = np.where(opponent, dist, np.inf).argmin(2)
+    has_opponent = opponent.any(2)
+    hittable = p.opp_ok[rows, np.arange(n)[None, :], closest]  # the closest one can be hit by it
+    ordered = mine & ~keep & has_opponent & hittable
+    in_range = p.opp_ok & opponent & (dist <= p.shoot_range)
+    near = np.where(in_range, dist, np.inf).argmin(2)
+    fallback = mine & ~keep & has_opponent & ~hittable & in_range.any(2)
+    held[...] = np.where(keep, held, np.where(ordered, closest, -1))
+    target = np.where(keep | ordered, held, np.where(fallback, near, 0))
+    kind = np.where(keep | ordered | fallback, ATTACK, STOP)
+    return kind, np.zeros_like(kind), target
+
+
 def focus_fire_actions(bt: Battle, n_allies: int, mask: NDArray[np.int8]) -> NDArray[np.int64]:
     """``[B, n_allies]`` env actions of a focus-fire ally policy (entity order).
 
@@ -146,7 +193,7 @@ def focus_fire_actions(bt: Battle, n_allies: int, mask: NDArray[np.int8]) -> NDA
     medivac = HEALS[bt.utype[:, :n_allies]]
     weakest = np.where(slots, left[:, None, :], np.inf).argmin(2)
     attack = slots.any(2) & ~medivac
-    missing = (HP[bt.utype] - bt.hp)[:, :n_allies]
+    missing = (max_hp(bt.utype, bt.team) - bt.hp)[:, :n_allies]
     heal_slots = mask[:, :, 6 : 6 + n_allies].astype(bool)
     patient = np.where(heal_slots, missing[:, None, :], -1.0).argmax(2)
     e_alive = bt.alive[:, enemies]

@@ -2,11 +2,14 @@
 
 ## Description
 A team of ``n_allies`` agents fights ``n_enemies`` enemy units driven by a built-in
-scripted AI (:mod:`cmarl_envs.skirmish.ai`) on a 32 x 32 map. Unit types and start positions
-change every episode as in SMACv2: ally types are drawn per race at 0.45/0.45/0.1, the enemy
-mirrors them (extra enemies drawn the same way), and the teams start in the "reflect" or
-"surrounded" layout with probability one half each. Unit statistics are StarCraft II's
-(:mod:`cmarl_envs.skirmish.units`, ``docs/skirmish.md``). One step is 8 ticks of 1/16 s.
+scripted AI (:mod:`cmarl_envs.skirmish.ai`; by default SMACv2's map script: each idle enemy
+attacks the closest agent anywhere and keeps that target until it dies) on a 32 x 32 map.
+Unit types and start positions change every episode as in SMACv2: ally types are drawn per
+race at 0.45/0.45/0.1, the enemy mirrors them (extra enemies drawn the same way), and the
+teams start in the "reflect" or "surrounded" layout with probability one half each. Unit
+statistics are StarCraft II's, the agents' units SMACv2's map copies
+(:mod:`cmarl_envs.skirmish.units`, ``docs/skirmish.md``). One step is SMACv2's 8 game loops,
+8 / 22.4 = 0.357 s at "Faster" speed (8 ticks of one game loop).
 
 ## Action Space
 ``Discrete(6 + max(n_allies, n_enemies))``: 0 no-op (only, and always, for the dead), 1 stop,
@@ -26,8 +29,11 @@ SMACv2's layout, ``Box(-inf, inf, (obs_dim,), float32)``, all zeros for a dead a
 | own | health, [shield], x/32, y/32, 3 type bits | 1 |
 
 Shield columns exist in Protoss scenarios only. Units out of sight (centre distance not
-below the observer's sight range) or dead are zeros. Other allies are listed in entity
-order, so an agent's observation depends on the body it controls, not on the names.
+below the observer's sight range) or dead are zeros. With ``smacv2_observation_quirk=True``
+an agent also loses the features of the enemies before one not yet spotted by any agent,
+as SMACv2's observation builder does (:mod:`cmarl_envs.skirmish.spotting`). Other allies
+are listed in entity order, so an agent's observation depends on the body it controls,
+not on the names.
 Sizes: 5v5 92 (Protoss) / 82; 5v6 101 / 90; 10v10 182 / 162; 10v11 191 / 170.
 
 ## State
@@ -48,7 +54,9 @@ positions of ``layout`` and ``layout_seed``.
 
 ## Episode End
 Terminated when a side has no unit left other than medivacs (a win when the enemy has
-none and the allies do); truncated after ``max_cycles`` (default 200) steps.
+none and the allies do); truncated after ``max_cycles`` (default 200) steps, 71 s of game
+time. (SMACv2 reports its time limit as a termination; a truncation is the right signal for
+bootstrapping, see ``docs/skirmish.md``.)
 ``episode`` statistics: ``battle_won``, ``allies_left``, ``enemies_left``, return, length.
 
 ## Context
@@ -65,11 +73,19 @@ Types are global indices: 0 marine, 1 marauder, 2 medivac, 3 stalker, 4 zealot, 
 ## Arguments
 ``scenario`` (one of the twelve ``{terran,protoss,zerg}_{5_vs_5,5_vs_6,10_vs_10,10_vs_11}``,
 default ``"protoss_5_vs_5"``), ``race``, ``n_allies``, ``n_enemies`` (override the
-scenario), ``difficulty`` (``"easy"``, ``"normal"``, ``"hard"``), and every argument of
-:class:`~cmarl_envs.core.base.CMARLParallelEnv`. ``continuous_actions=True`` is rejected.
+scenario), ``difficulty`` (the enemy AI: ``"smacv2"``, the default, SMACv2's map script;
+``"easy"``, ``"normal"``, ``"hard"``, the heuristics, ``"normal"`` being the first release's
+enemy), ``step_seconds`` (seconds of game time per step, default 8 / 22.4; 0.5 is the first
+release's clock, SMAX's), ``smacv2_observation_quirk`` (default ``False``), and every
+argument of :class:`~cmarl_envs.core.base.CMARLParallelEnv`. ``continuous_actions=True`` is
+rejected.
 
 ## Version History
-* v0: initial release.
+* v0: initial release. Revised in place (issue 16): heals no longer revive units killed in
+  the same tick; SMACv2's enemy script, clock (0.357 s a step, shield regeneration in game
+  time), the agents' hydralisk (80 health) and medivac (speed 3.85), Zerg regeneration and
+  banelings bursting when killed are the defaults; the first release's enemy and clock
+  remain as ``difficulty="normal"`` and ``step_seconds=0.5``.
 """
 
 from __future__ import annotations
@@ -140,7 +156,9 @@ class SkirmishTask(BatchedTask):
         race: str | None = None,
         n_allies: int | None = None,
         n_enemies: int | None = None,
-        difficulty: str = "normal",
+        difficulty: str = "smacv2",
+        step_seconds: float = sim.STEP_SECONDS,
+        smacv2_observation_quirk: bool = False,
         continuous_actions: bool = False,
     ) -> None:
         super().__init__(num_envs)
@@ -148,8 +166,15 @@ class SkirmishTask(BatchedTask):
             raise ValueError("skirmish has discrete actions only: continuous_actions=True is not supported")
         if difficulty not in ai.DIFFICULTIES:
             raise ValueError(f"difficulty={difficulty!r}: expected one of {ai.DIFFICULTIES}")
+        if isinstance(step_seconds, bool) or not isinstance(step_seconds, (int, float)) or not step_seconds > 0:
+            raise ValueError(f"step_seconds={step_seconds!r}: expected a positive number of seconds")
+        if not isinstance(smacv2_observation_quirk, (bool, np.bool_)):
+            raise ValueError(f"smacv2_observation_quirk={smacv2_observation_quirk!r}: expected True or False")
         self.scenario = sc = resolve_scenario(scenario, race, n_allies, n_enemies)
         self.difficulty = difficulty
+        self.step_seconds = float(step_seconds)
+        self.dt = self.step_seconds / sim.TICKS_PER_STEP
+        self.quirk = bool(smacv2_observation_quirk)
         self.n_agents = self.n_allies = n = sc.n_allies
         self.n_enemies = m = sc.n_enemies
         self.n_actions = N_MOVES + max(n, m)
@@ -166,10 +191,17 @@ class SkirmishTask(BatchedTask):
         self._won = np.zeros(num_envs, bool)
         self._over = np.zeros(num_envs, bool)
         self.agent_to_entity = np.tile(np.arange(n), (num_envs, 1))  # until an engine binds its own
-        self._difficulty = ai.DIFFICULTIES.index(difficulty)
+        self._difficulty = ai.DIFFICULTY_CODES[difficulty]
+        self._constants = sim.CONSTANTS if self.dt == sim.DT else sim.constants(self.dt)
+        self.held = np.full((num_envs, n + m), -1, np.int64)  # the enemy's targets under SMACv2's script
+        self.spotter = np.full((num_envs, m), -1, np.int64)  # SMACv2's spotting (the quirk)
+        self.cut = np.zeros((num_envs, n), np.int64)  # enemies hidden by the quirk: those before cut
+        self.seeds = np.zeros(num_envs, np.int64)
+        self.t = np.zeros(num_envs, np.int64)  # steps since reset
         self._bonuses = np.array([KILL_BONUS, WIN_BONUS, RETURN_SCALE])
         self._orders = tuple(np.zeros((num_envs, n + m), np.int64) for _ in range(3))
         self._views: tuple[Any, ...] | None = None
+        self._all_rows = np.arange(num_envs, dtype=np.int64)
 
     # ------------------------------------------------------------------ context
     def sample_context(self, rng: np.random.Generator, distribution: str, partial: dict[str, Any]) -> dict[str, Any]:
@@ -193,10 +225,25 @@ class SkirmishTask(BatchedTask):
             self.goal[b] = ally_pos.mean(0)
             enemy = types[n:]
             self.max_reward[b] = KILL_BONUS * m + WIN_BONUS + (HP[enemy] + SHIELD[enemy]).sum()
+            self.seeds[b] = int(ctx["layout_seed"])
         self.last_actions[env_ids] = 0
         self._reward[env_ids] = 0.0
         self._won[env_ids] = False
         self._over[env_ids] = False
+        self.held[env_ids] = -1
+        self.spotter[env_ids] = -1
+        self.cut[env_ids] = 0
+        self.t[env_ids] = 0
+        if self.quirk:
+            self.spot(np.asarray(env_ids, np.int64))
+
+    def spot(self, rows: NDArray[np.int64]) -> None:
+        """SMACv2's spotting pass for battles ``rows`` (:mod:`cmarl_envs.skirmish.spotting`); sets ``cut``."""
+        bt = self.battle
+        sim.own_arrays(bt)
+        _kernel.spot_enemies(
+            bt.team, bt.utype, bt.pos, bt.hp, self.n_allies, rows, self.spotter, self.seeds, self.t, sim.TABLE, self.cut
+        )
 
     # --------------------------------------------------------------------- step
     def step(self, actions: NDArray[Any]) -> None:
@@ -218,11 +265,12 @@ class SkirmishTask(BatchedTask):
             self.n_allies,
             self.goal,
             self._difficulty,
+            self.held,
             sim.TICKS_PER_STEP,
             self.max_reward,
             self._bonuses,
             sim.TABLE,
-            sim.CONSTANTS,
+            self._constants,
             *self._orders,
             reward,
             won,
@@ -230,6 +278,9 @@ class SkirmishTask(BatchedTask):
         )
         self._reward, self._won, self._over = reward, won, over
         self.last_actions = a
+        self.t += 1
+        if self.quirk:
+            self.spot(self._all_rows)
 
     # ----------------------------------------------------------------- getters
     def _view(self) -> tuple[Any, NDArray[np.float32], NDArray[np.float32], NDArray[np.int8]]:
@@ -244,6 +295,7 @@ class SkirmishTask(BatchedTask):
             bt.utype.tobytes(),
             self.last_actions.tobytes(),
             self.agent_to_entity.tobytes(),
+            self.cut.tobytes(),
         )
         v = self._views
         if v is not None and v[0] == key:
@@ -265,8 +317,9 @@ class SkirmishTask(BatchedTask):
             np.ascontiguousarray(self.agent_to_entity, np.int64),
             n,
             int(self.shields),
+            self.cut,
             sim.TABLE,
-            sim.CONSTANTS,
+            self._constants,
             obs,
             state,
             mask,

@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cmarl_envs.skirmish import ai, sim, sim_reference
+from cmarl_envs.skirmish import ai, sim, sim_reference, spotting
 from cmarl_envs.skirmish.env import KILL_BONUS, N_MOVES, RETURN_SCALE, WIN_BONUS, SkirmishTask
 from cmarl_envs.skirmish.scenarios import MAP_SIZE
-from cmarl_envs.skirmish.sim import COOLDOWN, HEALS, HP, SHIELD, SIGHT, Battle
+from cmarl_envs.skirmish.sim import COOLDOWN, HEALS, SHIELD, SIGHT, Battle, max_hp
 
 
 class _Geometry:
@@ -34,9 +34,9 @@ class _Geometry:
 class _Static:
     """Per-episode lookups of the unit types: maxima, sight ranges, type bits."""
 
-    def __init__(self, ut: NDArray[np.int64], n: int, eye3: NDArray[np.float64]) -> None:
+    def __init__(self, ut: NDArray[np.int64], team: NDArray[np.int64], n: int, eye3: NDArray[np.float64]) -> None:
         self.key = ut.tobytes()
-        self.max_hp = HP[ut]
+        self.max_hp = max_hp(ut, team)
         self.max_shield = np.maximum(SHIELD[ut], 1.0)
         self.bits = eye3[ut % 3]
         self.sight = SIGHT[ut[:, :n]][:, :, None]
@@ -65,7 +65,10 @@ class NumpySkirmishTask(SkirmishTask):
         """``(kind, direction, target)`` of every unit: the allies' actions, the enemy AI's."""
         n, bt = self.n_allies, self.battle
         g = self._geometry()
-        kind, direction, target = ai.scripted_orders(bt, 1, self.difficulty, self.goal, g.dist, g.can_attack)
+        if self.difficulty == "smacv2":
+            kind, direction, target = ai.smacv2_orders(bt, 1, self.held, g.dist)
+        else:
+            kind, direction, target = ai.scripted_orders(bt, 1, self.difficulty, self.goal, g.dist, g.can_attack)
         a = actions.astype(np.int64)
         medivac = HEALS[bt.utype[:, :n]]
         slot = a - N_MOVES
@@ -80,7 +83,7 @@ class NumpySkirmishTask(SkirmishTask):
         n, bt = self.n_allies, self.battle
         before_alive = bt.alive[:, n:]
         before = (bt.hp + bt.shield)[:, n:].sum(1)
-        sim_reference.step(bt, *self.orders(actions))
+        sim_reference.step(bt, *self.orders(actions), dt=self.dt)
         after = (bt.hp + bt.shield)[:, n:].sum(1)
         kills = (before_alive & ~bt.alive[:, n:]).sum(1)
         allies_out, enemies_out = self._wiped_out()
@@ -89,6 +92,12 @@ class NumpySkirmishTask(SkirmishTask):
         self._reward = raw / (self.max_reward / RETURN_SCALE)
         self._won, self._over = won, allies_out | enemies_out
         self.last_actions = actions.astype(np.int64)
+        self.t += 1
+        if self.quirk:
+            self.spot(np.arange(self.num_envs))
+
+    def spot(self, rows: NDArray[np.int64]) -> None:
+        self.cut[rows] = spotting.spot_enemies(self.battle, self.n_allies, rows, self.spotter, self.seeds, self.t)
 
     def _wiped_out(self) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
         """Whether each side has no unit left but medivacs."""
@@ -108,7 +117,7 @@ class NumpySkirmishTask(SkirmishTask):
     def _unit_features(self) -> NDArray[np.float64]:
         """``[B, U, 1 + shield + 3]`` health, [shield], type bits of every unit."""
         bt = self.battle
-        cols = [(bt.hp / HP[bt.utype])[..., None]]
+        cols = [(bt.hp / max_hp(bt.utype, bt.team))[..., None]]
         if self.shields:
             cols.append((bt.shield / np.maximum(SHIELD[bt.utype], 1.0))[..., None])
         cols.append(self._eye3[bt.utype % 3])
@@ -124,7 +133,7 @@ class NumpySkirmishTask(SkirmishTask):
         ut = self.battle.utype
         st = self._static_cache
         if st is None or st.key != ut.tobytes():
-            st = self._static_cache = _Static(ut, self.n_allies, self._eye3)
+            st = self._static_cache = _Static(ut, self.battle.team, self.n_allies, self._eye3)
         return st
 
     def observations(self) -> NDArray[np.float32]:
@@ -145,6 +154,7 @@ class NumpySkirmishTask(SkirmishTask):
         E = out[:, :, 4 : 4 + m * f].reshape(B, n, m, f)
         d_e, r_e = dist[:, :n, n:], rel[:, :n, n:]
         vis_e = me[..., None] & alive[:, None, n:] & (d_e < sight)
+        vis_e &= np.arange(m)[None, None, :] >= self.cut[:, :, None]  # SMACv2's quirk (cut 0: off)
         E[..., 0] = g.can_attack[:, :n, n:]
         np.divide(d_e, sight, out=E[..., 1])
         np.divide(r_e, sight[..., None], out=E[..., 2:4])

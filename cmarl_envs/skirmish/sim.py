@@ -1,11 +1,15 @@
 """The combat kernel: B battles stepped as ``[B, U]`` arrays in one compiled call.
 
 Units ``0 .. n_allies - 1`` are the allies (team 0), the rest the enemies (team 1). One
-env step is :data:`TICKS_PER_STEP` ticks of :data:`DT` seconds. Each tick, every alive unit
+env step is :data:`TICKS_PER_STEP` ticks of :data:`DT` seconds: SMACv2's 8 game loops, at
+SC2's "Faster" speed 8 / 22.4 = 0.357 s (:data:`STEP_SECONDS`). Each tick, every alive unit
 follows its order (stop, move in a cardinal direction, attack or heal a unit): an attacker
 out of reach walks to its target, in reach it fires when its cooldown is over. Damage is
 summed over attackers (focus fire stacks), shields absorb it first, armor reduces each hit
-that reaches hit points. Then ground units are pushed apart and clamped to the map.
+that reaches hit points; a baneling killed bursts where it dies. Heals reach only units
+still alive after the tick's damage. Shields, Zerg health and medivac energy regenerate.
+Then ground units are pushed apart and clamped to the map. The agents' units are SMACv2's
+map copies (:data:`AGENT_HP`, :data:`AGENT_SPEED`; :func:`max_hp`).
 
 :func:`step` runs all ticks of all battles in one numba-compiled call
 (:mod:`cmarl_envs.skirmish._kernel`, fed :data:`TABLE` and :data:`CONSTANTS`); the numpy
@@ -25,8 +29,9 @@ from cmarl_envs.skirmish import _kernel
 from cmarl_envs.skirmish import units as U
 from cmarl_envs.skirmish.scenarios import MAP_SIZE
 
-DT = 1 / 16  # seconds per tick
-TICKS_PER_STEP = 8
+DT = 1 / 22.4  # seconds per tick: one game loop at "Faster" speed
+TICKS_PER_STEP = 8  # SMACv2's step_mul
+STEP_SECONDS = TICKS_PER_STEP * DT  # 0.357 s
 STOP, MOVE, ATTACK, HEAL = 0, 1, 2, 3
 #: unit vectors of moves north, south, east, west.
 DIRECTIONS = np.array([[0.0, 1.0], [0.0, -1.0], [1.0, 0.0], [-1.0, 0.0]])
@@ -55,7 +60,20 @@ SIGHT = U.type_table("sight")
 SPEED = U.type_table("speed")
 RADIUS = U.type_table("radius")
 COOLDOWN_NORM = U.type_table("cooldown_norm")
+AGENT_HP = U.type_table("hp_of_agents")  # the agents' copies' full health (SMACv2's map)
+AGENT_SPEED = U.type_table("speed_of_agents")
+REGEN = U.type_table("regen")  # hit points per second
 LINE_DEPTH = 0.15  # half-depth of the colossus's line splash
+
+
+def max_hp(utype: NDArray[np.int64], team: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``[B, U]`` full health of every unit: the agents' copies (team 0) or the standard units."""
+    return np.where(team == 0, AGENT_HP[utype], HP[utype])
+
+
+def speed(utype: NDArray[np.int64], team: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``[B, U]`` speed of every unit: the agents' copies (team 0) or the standard units."""
+    return np.where(team == 0, AGENT_SPEED[utype], SPEED[utype])
 
 
 @dataclass
@@ -85,7 +103,7 @@ class Battle:
         """Put battle ``b`` in its start state: full health, shields and cooldowns ready."""
         self.utype[b] = types
         self.pos[b] = np.clip(pos, RADIUS[types, None], MAP_SIZE - RADIUS[types, None])
-        self.hp[b] = HP[types]
+        self.hp[b] = max_hp(types, self.team)
         self.shield[b] = SHIELD[types]
         self.cooldown[b] = 0.0
         self.energy[b] = np.where(HEALS[types], U.MEDIVAC_ENERGY_START, 0.0)
@@ -137,22 +155,37 @@ _COLUMN_TABLES = {
     "speed": SPEED,
     "radius": RADIUS,
     "cooldown_norm": COOLDOWN_NORM,
+    "agent_hp": AGENT_HP,
+    "agent_speed": AGENT_SPEED,
+    "regen": REGEN,
 }
 TABLE = np.ascontiguousarray(np.stack([_COLUMN_TABLES[c].astype(np.float64) for c in _kernel.COLUMNS], 1))
-#: the constants the compiled code reads, in the order of :data:`cmarl_envs.skirmish._kernel.CONSTANTS`.
-CONSTANTS = np.array(
-    [
-        DT,
-        MAP_SIZE,
-        U.MIN_DAMAGE,
-        U.SHIELD_REGEN,
-        U.SHIELD_REGEN_DELAY,
-        U.MEDIVAC_ENERGY_REGEN,
-        U.MEDIVAC_ENERGY_MAX,
-        U.HEAL_PER_ENERGY,
-        LINE_DEPTH,
-    ]
-)
+
+
+def constants(dt: float = DT) -> NDArray[np.float64]:
+    """The constants the compiled code reads, in the order of :data:`cmarl_envs.skirmish._kernel.CONSTANTS`.
+
+    :param dt: seconds per tick.
+    """
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt={dt!r}: expected a positive number of seconds per tick")
+    return np.array(
+        [
+            dt,
+            MAP_SIZE,
+            U.MIN_DAMAGE,
+            U.SHIELD_REGEN,
+            U.SHIELD_REGEN_DELAY,
+            U.MEDIVAC_ENERGY_REGEN,
+            U.MEDIVAC_ENERGY_MAX,
+            U.HEAL_PER_ENERGY,
+            LINE_DEPTH,
+        ]
+    )
+
+
+#: :func:`constants` at the default clock.
+CONSTANTS = constants()
 
 
 def step(
@@ -161,6 +194,7 @@ def step(
     direction: NDArray[np.int64],
     target: NDArray[np.int64],
     ticks: int = TICKS_PER_STEP,
+    dt: float = DT,
 ) -> Battle:
     """Advance every battle ``ticks`` ticks under fixed orders; updates ``battle`` in place.
 
@@ -170,6 +204,7 @@ def step(
     :param kind: ``[B, U]`` order: :data:`STOP`, :data:`MOVE`, :data:`ATTACK` or :data:`HEAL`.
     :param direction: ``[B, U]`` move direction, an index into :data:`DIRECTIONS`.
     :param target: ``[B, U]`` the unit index attacked or healed.
+    :param dt: seconds per tick.
     :return: ``battle``.
     """
     own_arrays(battle)
@@ -187,7 +222,7 @@ def step(
         _ints(target),
         int(ticks),
         TABLE,
-        CONSTANTS,
+        CONSTANTS if dt == DT else constants(dt),
     )
     return battle
 

@@ -28,18 +28,20 @@ from cmarl_envs.skirmish.sim import (
     HEAL,
     HEALS,
     HITS,
-    HP,
     LIGHT,
     LINE_SPLASH,
     MOVE,
     RADIUS,
     RADIUS_SPLASH,
     REACH,
+    REGEN,
     SHIELD,
-    SPEED,
+    SPLASH_SIZE,
     SUICIDE,
     TICKS_PER_STEP,
     Battle,
+    max_hp,
+    speed,
     splash_victims,
 )
 
@@ -50,18 +52,20 @@ def step(
     direction: NDArray[np.int64],
     target: NDArray[np.int64],
     ticks: int = TICKS_PER_STEP,
+    dt: float = DT,
 ) -> Battle:
     """Advance every battle ``ticks`` ticks under fixed orders; updates ``battle`` in place.
 
     :param kind: ``[B, U]`` order: :data:`STOP`, :data:`MOVE`, :data:`ATTACK` or :data:`HEAL`.
     :param direction: ``[B, U]`` move direction, an index into :data:`DIRECTIONS`.
     :param target: ``[B, U]`` the unit index attacked or healed.
+    :param dt: seconds per tick.
     :return: ``battle``.
     """
     _own_arrays(battle)
-    orders = _Orders(battle, kind, direction, target)
-    # Shields regenerate only 10 s after the last damage: skip the test while nobody is near it.
-    orders.regen = float(battle.since_damage.max()) + (ticks + 1) * DT >= U.SHIELD_REGEN_DELAY
+    orders = _Orders(battle, kind, direction, target, dt)
+    # Shields regenerate only some seconds after the last damage: skip the test while nobody is near it.
+    orders.regen = float(battle.since_damage.max()) + (ticks + 1) * dt >= U.SHIELD_REGEN_DELAY
     if not orders.has_heals:
         battle.energy.fill(0.0)  # what _regenerate would write for every unit
     for _ in range(ticks):
@@ -80,16 +84,21 @@ def _own_arrays(bt: Battle) -> None:
 class _Types:
     """Lookups that depend on the unit types only, kept until the types change (a new episode)."""
 
-    def __init__(self, bt: Battle) -> None:
+    def __init__(self, bt: Battle, dt: float) -> None:
         B, n = bt.hp.shape
         ut = bt.utype
-        self.key = ut.tobytes()
+        self.key = (ut.tobytes(), bt.team.tobytes(), dt)
         self.shape = ut.shape
         self.rows = np.arange(B)[:, None]
         self.row_base = self.rows * n
         self.arange = np.arange(n)[None]
         self.own_reach = REACH[ut] + RADIUS[ut]
-        self.step_len = SPEED[ut] * DT
+        self.step_len = speed(ut, bt.team) * dt
+        self.dt = dt
+        self.full = max_hp(ut, bt.team)
+        self.regen_rate = REGEN[ut]
+        self.any_regen = bool((self.regen_rate > 0).any())
+        self.heal_step = DAMAGE[ut] * dt
         self.cooldown = COOLDOWN[ut]
         self.suicide = SUICIDE[ut]
         self.any_suicide = bool(self.suicide.any())
@@ -136,11 +145,11 @@ def _any(a: NDArray[np.bool_]) -> bool:
     return np.count_nonzero(a) > 0
 
 
-def _types(bt: Battle) -> _Types:
-    """The cached :class:`_Types` of ``bt``, rebuilt when its types changed."""
+def _types(bt: Battle, dt: float) -> _Types:
+    """The cached :class:`_Types` of ``bt``, rebuilt when its types or the clock changed."""
     c = getattr(bt, "_types_cache", None)
-    if c is None or c.shape != bt.utype.shape or c.key != bt.utype.tobytes():
-        c = _Types(bt)
+    if c is None or c.shape != bt.utype.shape or c.key != (bt.utype.tobytes(), bt.team.tobytes(), dt):
+        c = _Types(bt, dt)
         bt._types_cache = c  # type: ignore[attr-defined]
     return c
 
@@ -151,9 +160,10 @@ class _Orders:
     Also what changes only when a unit dies (:meth:`refresh`): who is alive, who acts.
     """
 
-    def __init__(self, bt: Battle, kind, direction, target) -> None:
+    def __init__(self, bt: Battle, kind, direction, target, dt: float) -> None:
         B, n = bt.hp.shape
-        c = _types(bt)
+        c = _types(bt, dt)
+        self.types = c
         ut = bt.utype
         self.rows = c.rows
         self.tgt = tgt = np.minimum(np.maximum(target, 0), n - 1)
@@ -219,7 +229,7 @@ def _tick(bt: Battle, o: _Orders) -> None:
         t_dist = np.sqrt(sq[..., 0] + sq[..., 1])
         in_reach = t_dist <= o.reach
     cd = bt.cooldown
-    np.subtract(cd, DT, out=cd)
+    np.subtract(cd, o.types.dt, out=cd)
     np.maximum(cd, 0.0, out=cd)
     if o.any_acting:
         fire = o.fire_ready & in_reach
@@ -238,11 +248,18 @@ def _tick(bt: Battle, o: _Orders) -> None:
             pos += o.move * o.moving
 
     if any_fire:
+        alive_before = o.alive
         _apply_damage(bt, fire, o)
+        if o.any_suicide:
+            _death_bursts(bt, alive_before, fire, o)
     if o.any_heal:
         heal = o.heal_ready & in_reach
+        if any_fire:  # a heal needs a healer and a patient alive after this tick's damage: the dead stay dead
+            hp_now = bt.hp > 0
+            heal &= hp_now
+            heal &= hp_now.ravel()[o.flat_tgt].reshape(hp_now.shape)
         if _any(heal):
-            _apply_heal(bt, heal, o.tgt)
+            _apply_heal(bt, heal, o.tgt, o.types)
     if any_fire:
         np.copyto(bt.cooldown, o.cooldown, where=fire)
         if o.any_suicide:
@@ -271,12 +288,17 @@ def _apply_damage(bt: Battle, fire: NDArray[np.bool_], o: _Orders) -> None:
             w_hits = np.concatenate((w_hits, (victims * HITS[att]).ravel()))
     raw = np.bincount(idx, weights=w_raw, minlength=o.size).reshape(B, n)
     hits = np.bincount(idx, weights=w_hits, minlength=o.size).reshape(B, n)
+    _apply_raw(bt, raw, hits, o.armor)
+
+
+def _apply_raw(bt: Battle, raw: NDArray[np.float64], hits: NDArray[np.float64], armor: NDArray[np.float64]) -> None:
+    """``[B, U]`` raw damage and hits onto shields, then hit points less armor per hit (at least the minimum)."""
     absorbed = np.minimum(bt.shield, raw)
     rest = raw - absorbed
     # Hits reaching hp. Where nothing reaches them (raw or rest 0) this is -0 and so is the loss:
     # hp - (+-0) is hp, as with the 0 the masked form would give.
     hp_hits = np.ceil(hits * rest / np.maximum(raw, 1e-9) - 1e-9)
-    hp_loss = np.maximum(rest - o.armor * hp_hits, U.MIN_DAMAGE * hp_hits)
+    hp_loss = np.maximum(rest - armor * hp_hits, U.MIN_DAMAGE * hp_hits)
     bt.shield -= absorbed
     hp = bt.hp
     hp -= hp_loss
@@ -284,39 +306,61 @@ def _apply_damage(bt: Battle, fire: NDArray[np.bool_], o: _Orders) -> None:
     np.copyto(bt.since_damage, 0.0, where=raw > 0)
 
 
-def _apply_heal(bt: Battle, heal: NDArray[np.bool_], tgt: NDArray[np.int64]) -> None:
+def _death_bursts(bt: Battle, alive_before: NDArray[np.bool_], fire: NDArray[np.bool_], o: _Orders) -> None:
+    """Banelings killed this tick (not by their own attack) burst where they die, as in SC2.
+
+    Pass by pass: the banelings that died and have not burst yet hit every live ground
+    opponent within their splash radius; banelings those bursts kill burst in the next pass.
+    """
+    B, n = bt.hp.shape
+    ut = bt.utype
+    candidates = alive_before & ~fire & o.suicide
+    done = np.zeros_like(candidates)
+    while True:
+        burst = candidates & ~done & ~(bt.hp > 0)
+        if not _any(burst):
+            return
+        done |= burst
+        b, i = np.nonzero(burst)
+        att, vic = ut[b, i][:, None], ut[b]  # [K, 1], [K, U]
+        victims = (bt.team[None, :] != bt.team[i][:, None]) & (bt.hp[b] > 0) & ~AIR[vic]
+        victims &= _norm(bt.pos[b] - bt.pos[b, i][:, None]) <= SPLASH_SIZE[att]
+        bonus = BONUS[att] * ((BONUS_LIGHT[att] & LIGHT[vic]) | (BONUS_ARMORED[att] & ARMORED[vic]))
+        idx = (b[:, None] * n + np.arange(n)).ravel()
+        raw = np.bincount(idx, weights=(victims * HITS[att] * (DAMAGE[att] + bonus)).ravel(), minlength=B * n)
+        hits = np.bincount(idx, weights=(victims * HITS[att]).ravel(), minlength=B * n)
+        _apply_raw(bt, raw.reshape(B, n), hits.reshape(B, n), o.armor)
+
+
+def _apply_heal(bt: Battle, heal: NDArray[np.bool_], tgt: NDArray[np.int64], c: _Types) -> None:
     if not heal.any():
         return
     B, n = bt.hp.shape
-    amount = np.where(heal, np.minimum(DAMAGE[bt.utype] * DT, bt.energy * U.HEAL_PER_ENERGY), 0.0)
+    amount = np.where(heal, np.minimum(c.heal_step, bt.energy * U.HEAL_PER_ENERGY), 0.0)
     flat = (np.arange(B)[:, None] * n + tgt).ravel()
     received = np.bincount(flat, weights=amount.ravel(), minlength=B * n).reshape(B, n)
-    missing = HP[bt.utype] - bt.hp
+    missing = c.full - bt.hp
     scale = np.where(received > 0, np.minimum(1.0, missing / np.maximum(received, 1e-9)), 0.0)
     bt.hp = bt.hp + received * scale
     used = amount * scale[np.arange(B)[:, None], tgt]
     bt.energy = bt.energy - used / U.HEAL_PER_ENERGY
 
 
-def _regenerate(bt: Battle, o: _Orders | None = None) -> None:
-    if o is None:  # pragma: no cover - the plain form, for callers outside step()
-        alive, ut = bt.alive, bt.utype
-        bt.since_damage = bt.since_damage + DT
-        regen = alive & (bt.since_damage >= U.SHIELD_REGEN_DELAY)
-        bt.shield = np.where(regen, np.minimum(bt.shield + U.SHIELD_REGEN * DT, SHIELD[ut]), bt.shield)
-        bt.energy = np.where(
-            alive & HEALS[ut], np.minimum(bt.energy + U.MEDIVAC_ENERGY_REGEN * DT, U.MEDIVAC_ENERGY_MAX), 0.0
-        )
-        return
+def _regenerate(bt: Battle, o: _Orders) -> None:
+    dt = o.types.dt
     sd = bt.since_damage
-    sd += DT
+    sd += dt
     if o.regen:
         regen = o.alive & (sd >= U.SHIELD_REGEN_DELAY)
         if _any(regen):
-            np.copyto(bt.shield, np.minimum(bt.shield + U.SHIELD_REGEN * DT, o.max_shield), where=regen)
+            np.copyto(bt.shield, np.minimum(bt.shield + U.SHIELD_REGEN * dt, o.max_shield), where=regen)
+    if o.types.any_regen:
+        grow = o.alive & (o.types.regen_rate > 0)
+        if _any(grow):
+            np.copyto(bt.hp, np.minimum(bt.hp + o.types.regen_rate * dt, o.types.full), where=grow)
     if o.has_heals:
         bt.energy = np.where(
-            o.energy_units, np.minimum(bt.energy + U.MEDIVAC_ENERGY_REGEN * DT, U.MEDIVAC_ENERGY_MAX), 0.0
+            o.energy_units, np.minimum(bt.energy + U.MEDIVAC_ENERGY_REGEN * dt, U.MEDIVAC_ENERGY_MAX), 0.0
         )
 
 

@@ -1,9 +1,11 @@
 """The compiled kernel and env against numpy references, bit for bit.
 
-Three references: the kernel as first written, tick by tick (below, unchanged but for names;
-it recomputes everything every tick); the optimised numpy kernel that replaced it
-(:mod:`cmarl_envs.skirmish.sim_reference`); and the numpy env step and getters
-(:class:`cmarl_envs.skirmish.env_reference.NumpySkirmishTask`). The compiled code
+Three references: the kernel as first written, tick by tick (below, unchanged but for names
+and for the mechanics issue 16 added: heals only on the living, baneling death bursts, Zerg
+regeneration, the agents' copies' health and speed; it recomputes everything every tick);
+the optimised numpy kernel that replaced it (:mod:`cmarl_envs.skirmish.sim_reference`); and
+the numpy env step and getters (:class:`cmarl_envs.skirmish.env_reference.NumpySkirmishTask`),
+with the enemy AIs and SMACv2's spotting (:mod:`cmarl_envs.skirmish.spotting`). The compiled code
 (:mod:`cmarl_envs.skirmish._kernel`, behind :func:`cmarl_envs.skirmish.sim.step` and
 :class:`~cmarl_envs.skirmish.env.SkirmishTask`) must agree with them exactly: the same bits,
 on random battles of every unit type and on episodes of every scenario.
@@ -38,7 +40,6 @@ from cmarl_envs.skirmish.sim import (
     HEAL,
     HEALS,
     HITS,
-    HP,
     LIGHT,
     LINE_DEPTH,
     LINE_SPLASH,
@@ -46,11 +47,13 @@ from cmarl_envs.skirmish.sim import (
     RADIUS,
     RADIUS_SPLASH,
     REACH,
+    REGEN,
     SHIELD,
-    SPEED,
     SPLASH_SIZE,
     SUICIDE,
     Battle,
+    max_hp,
+    speed,
 )
 
 FIELDS = ("pos", "hp", "shield", "cooldown", "energy", "since_damage")
@@ -81,7 +84,8 @@ class _RefOrders:
         self.attack, self.heal = kind == ATTACK, kind == HEAL
         self.reach = REACH[ut] + RADIUS[ut] + RADIUS[t_ut]
         self.move = DIRECTIONS[np.clip(direction, 0, 3)] * (kind == MOVE)[..., None]
-        self.step_len = SPEED[ut] * DT
+        self.step_len = speed(ut, bt.team) * DT
+        self.full = max_hp(ut, bt.team)
         self.cooldown = COOLDOWN[ut]
         self.suicide = SUICIDE[ut]
         self.splash = RADIUS_SPLASH[ut] | LINE_SPLASH[ut]
@@ -112,12 +116,34 @@ def _tick(bt: Battle, o: _RefOrders) -> None:
 
     if fire.any():
         _apply_damage(bt, fire, o)
+        _death_bursts(bt, alive & ~fire & o.suicide, o)
+    heal &= bt.alive & bt.alive[o.rows, o.tgt]  # the dead stay dead
     if heal.any():
-        _apply_heal(bt, heal, o.tgt)
+        _apply_heal(bt, heal, o)
     bt.cooldown = np.where(fire, o.cooldown, bt.cooldown)
     bt.hp = np.where(fire & o.suicide, 0.0, bt.hp)
-    _regenerate(bt)
+    _regenerate(bt, o)
     _push_apart(bt, o)
+
+
+def _death_bursts(bt: Battle, candidates: NDArray[np.bool_], o: _RefOrders) -> None:
+    """Killed banelings burst, pass by pass, on live ground opponents within their splash radius."""
+    burst_done = np.zeros_like(candidates)
+    while True:
+        burst = candidates & ~burst_done & (bt.hp <= 0)
+        if not burst.any():
+            return
+        burst_done |= burst
+        B, n = bt.hp.shape
+        raw, hits = np.zeros((B, n)), np.zeros((B, n))
+        for b, i in zip(*np.nonzero(burst)):
+            att, vic = bt.utype[b, i], bt.utype[b]
+            near = np.linalg.norm(bt.pos[b] - bt.pos[b, i], axis=-1) <= SPLASH_SIZE[att]
+            victims = (bt.team != bt.team[i]) & (bt.hp[b] > 0) & ~AIR[vic] & near
+            bonus = BONUS[att] * ((BONUS_LIGHT[att] & LIGHT[vic]) | (BONUS_ARMORED[att] & ARMORED[vic]))
+            raw[b] += victims * HITS[att] * (DAMAGE[att] + bonus)
+            hits[b] += victims * HITS[att]
+        _land(bt, raw, hits)
 
 
 def ref_splash_victims(bt: Battle, b: NDArray[np.int64], i: NDArray[np.int64], tgt: NDArray[np.int64]) -> NDArray:
@@ -154,6 +180,11 @@ def _apply_damage(bt: Battle, fire: NDArray[np.bool_], o: _RefOrders) -> None:
         bonus = BONUS[att] * ((BONUS_LIGHT[att] & LIGHT[vic]) | (BONUS_ARMORED[att] & ARMORED[vic]))
         np.add.at(raw, b, victims * HITS[att] * (DAMAGE[att] + bonus))
         np.add.at(hits, b, victims * HITS[att])
+    _land(bt, raw, hits)
+
+
+def _land(bt: Battle, raw: NDArray[np.float64], hits: NDArray[np.float64]) -> None:
+    ut = bt.utype
     absorbed = np.minimum(bt.shield, raw)
     rest = raw - absorbed
     hp_hits = np.where(raw > 0, np.ceil(hits * rest / np.maximum(raw, 1e-9) - 1e-9), 0.0)  # hits reaching hp
@@ -163,25 +194,25 @@ def _apply_damage(bt: Battle, fire: NDArray[np.bool_], o: _RefOrders) -> None:
     bt.since_damage = np.where(raw > 0, 0.0, bt.since_damage)
 
 
-def _apply_heal(bt: Battle, heal: NDArray[np.bool_], tgt: NDArray[np.int64]) -> None:
-    if not heal.any():
-        return
+def _apply_heal(bt: Battle, heal: NDArray[np.bool_], o: _RefOrders) -> None:
+    tgt = o.tgt
     B, n = bt.hp.shape
     amount = np.where(heal, np.minimum(DAMAGE[bt.utype] * DT, bt.energy * U.HEAL_PER_ENERGY), 0.0)
     flat = (np.arange(B)[:, None] * n + tgt).ravel()
     received = np.bincount(flat, weights=amount.ravel(), minlength=B * n).reshape(B, n)
-    missing = HP[bt.utype] - bt.hp
+    missing = o.full - bt.hp
     scale = np.where(received > 0, np.minimum(1.0, missing / np.maximum(received, 1e-9)), 0.0)
     bt.hp = bt.hp + received * scale
     used = amount * scale[np.arange(B)[:, None], tgt]
     bt.energy = bt.energy - used / U.HEAL_PER_ENERGY
 
 
-def _regenerate(bt: Battle) -> None:
+def _regenerate(bt: Battle, o: _RefOrders) -> None:
     alive, ut = bt.alive, bt.utype
     bt.since_damage = bt.since_damage + DT
     regen = alive & (bt.since_damage >= U.SHIELD_REGEN_DELAY)
     bt.shield = np.where(regen, np.minimum(bt.shield + U.SHIELD_REGEN * DT, SHIELD[ut]), bt.shield)
+    bt.hp = np.where(alive & (REGEN[ut] > 0), np.minimum(bt.hp + REGEN[ut] * DT, o.full), bt.hp)
     bt.energy = np.where(
         alive & HEALS[ut], np.minimum(bt.energy + U.MEDIVAC_ENERGY_REGEN * DT, U.MEDIVAC_ENERGY_MAX), 0.0
     )
@@ -290,8 +321,9 @@ def test_compiled_kernel_matches_the_numpy_kernel_bit_for_bit(seed):
             for bt in (ours, ref):
                 bt.pos[:, -1] = bt.pos[:, 0]
         ticks = int(rng.choice([1, 3, 8]))
-        sim.step(ours, *orders, ticks=ticks)
-        sim_reference.step(ref, *orders, ticks=ticks)
+        dt = DT if seed % 4 else 1 / 16  # the default clock, and the first release's
+        sim.step(ours, *orders, ticks=ticks, dt=dt)
+        sim_reference.step(ref, *orders, ticks=ticks, dt=dt)
         assert_same_bits(ours, ref, f"after step {step}")
 
 
@@ -317,17 +349,20 @@ def test_np_sum_is_numpys_summation():
 
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
 def test_compiled_env_matches_the_numpy_env_bit_for_bit(scenario):
-    """Whole episodes: scripted AI, kernel, reward, terminations, observations, state, masks."""
+    """Whole episodes: scripted AI, kernel, reward, terminations, observations, state, masks.
+
+    Every enemy AI, SMACv2's observation quirk on and off, both clocks.
+    """
     B, steps = 4, 120
     k = list(SCENARIOS).index(scenario)
-    difficulty = ("easy", "normal", "hard")[k % 3]
+    options = {
+        "difficulty": ("smacv2", "easy", "normal", "hard")[k % 4],
+        "smacv2_observation_quirk": k % 3 != 1,
+        "step_seconds": 0.5 if k % 5 == 4 else sim.STEP_SECONDS,
+    }
     for distribution in ("train", "test"):
-        ours = ContextualBatch(
-            SkirmishTask(B, scenario=scenario, difficulty=difficulty), context_distribution=distribution
-        )
-        ref = ContextualBatch(
-            NumpySkirmishTask(B, scenario=scenario, difficulty=difficulty), context_distribution=distribution
-        )
+        ours = ContextualBatch(SkirmishTask(B, scenario=scenario, **options), context_distribution=distribution)
+        ref = ContextualBatch(NumpySkirmishTask(B, scenario=scenario, **options), context_distribution=distribution)
         for e in (ours, ref):
             e.reset(np.arange(B), seeds=[10 * k + b for b in range(B)])
         rng = np.random.default_rng(k)
@@ -343,6 +378,8 @@ def test_compiled_env_matches_the_numpy_env_bit_for_bit(scenario):
             for name in ("reward", "terminated", "truncated"):
                 np.testing.assert_array_equal(bits(getattr(ours, name)), bits(getattr(ref, name)), err_msg=name)
             assert_same_bits(ours.task.battle, ref.task.battle, f"at step {t} ({distribution})")
+            for name in ("held", "spotter", "cut"):
+                np.testing.assert_array_equal(getattr(ours.task, name), getattr(ref.task, name), err_msg=name)
             done = np.flatnonzero(ours.done)
             if done.size:
                 ours.reset(done)

@@ -37,11 +37,12 @@ def shots_to_kill(attacker, victim, ticks=2000):
     raise AssertionError("the victim survived")
 
 
-def test_marine_needs_six_shots_for_a_zergling_at_its_cooldown():
-    shots, ticks = shots_to_kill(units.MARINE, units.ZERGLING)
-    assert shots == 6  # ceil(35 / 6), no armor
-    per_shot = int(np.ceil(units.MARINE.cooldown / DT))  # 10 ticks
-    assert ticks == 5 * per_shot + 1
+def test_marine_needs_eight_shots_for_a_marine_at_its_cooldown():
+    shots, ticks = shots_to_kill(units.MARINE, units.MARINE)
+    assert shots == 8  # ceil(45 / 6), no armor
+    per_shot = int(np.ceil(units.MARINE.cooldown / DT))  # 14 game loops
+    assert per_shot == 14
+    assert ticks == 7 * per_shot + 1
 
 
 @pytest.mark.parametrize(
@@ -49,8 +50,9 @@ def test_marine_needs_six_shots_for_a_zergling_at_its_cooldown():
     [
         (units.MARINE, units.MARAUDER, 25),  # 125 / (6 - 1 armor)
         (units.MARAUDER, units.STALKER, 9),  # 4 x 20 on shields, then 5 x (20 - 1) on 80 hp
-        (units.ZERGLING, units.ZERGLING, 7),  # 35 / 5
+        (units.ZERGLING, units.MARINE, 9),  # 45 / 5
         (units.HYDRALISK, units.MARINE, 4),  # 45 / 12
+        (units.ZERGLING, units.ZERGLING, 8),  # 35 / 5 is 7, but the victim regenerates 0.38 hp/s
     ],
 )
 def test_shots_to_kill_follow_damage_bonus_and_armor(attacker, victim, shots):
@@ -61,25 +63,34 @@ def test_shields_absorb_first_then_regenerate_after_a_pause():
     bt = battle([M, units.ZEALOT.index], [[10, 10], [13, 10]])
     sim.step(bt, *orders([ATTACK, STOP], [1, 0]), ticks=1)
     assert bt.shield[0, 1] == 50 - 6 and bt.hp[0, 1] == 100
+    per_shot = int(np.ceil(units.MARINE.cooldown / DT))
     for _ in range(8):  # 9 shots in all: 50 shield, then 4 reaches hit points, less 1 armor
-        sim.step(bt, *orders([ATTACK, STOP], [1, 0]), ticks=10)
+        sim.step(bt, *orders([ATTACK, STOP], [1, 0]), ticks=per_shot)
     assert bt.shield[0, 1] == 0
     assert bt.hp[0, 1] == pytest.approx(100 - (9 * 6 - 50 - 1))
+    # 10 game seconds (7.14 s, 160 game loops) after the last damage shields regenerate, 2 per game second
+    delay = round(units.SHIELD_REGEN_DELAY / DT)
+    assert delay == 160 and units.SHIELD_REGEN == pytest.approx(2.8)
     hold = orders([STOP, STOP], [0, 0])
-    sim.step(bt, *hold, ticks=int(units.SHIELD_REGEN_DELAY / DT) - 20)
-    assert bt.shield[0, 1] == 0, "no regeneration within 10 s of the last damage"
-    sim.step(bt, *hold, ticks=16 + 20)  # 10 s after the last hit: 18 ticks of regeneration
-    assert bt.shield[0, 1] == pytest.approx(units.SHIELD_REGEN * DT * 18, abs=1e-9)
-    assert bt.hp[0, 1] == pytest.approx(100 - 3), "hit points do not regenerate"
+    sim.step(bt, *hold, ticks=delay - 20)
+    assert bt.shield[0, 1] == 0, "no regeneration within 10 game seconds of the last damage"
+    sim.step(bt, *hold, ticks=40)
+    since, regen_ticks = DT, 0  # the tick of the last shot ended DT after it
+    for _ in range(delay + 20):  # the same sums the kernel makes
+        since += DT
+        regen_ticks += since >= units.SHIELD_REGEN_DELAY
+    assert regen_ticks in (20, 21, 22)
+    assert bt.shield[0, 1] == pytest.approx(units.SHIELD_REGEN * DT * regen_ticks, abs=1e-9)
+    assert bt.hp[0, 1] == pytest.approx(100 - 3), "Protoss hit points do not regenerate"
 
 
 def test_medivac_heals_an_ally_and_spends_energy():
     bt = battle([M, units.MEDIVAC.index, M], [[10, 10], [12, 10], [30, 30]], n_allies=2)
     bt.hp[0, 0] = 20.0
-    sim.step(bt, *orders([STOP, HEAL, STOP], [0, 0, 0]), ticks=16)
-    healed = units.MEDIVAC.damage  # 12.6 hit points per second
+    sim.step(bt, *orders([STOP, HEAL, STOP], [0, 0, 0]), ticks=28)  # 1.25 s
+    healed = units.MEDIVAC.damage * 28 * DT  # 12.6 hit points per second
     assert bt.hp[0, 0] == pytest.approx(20 + healed)
-    spent = units.MEDIVAC_ENERGY_START + units.MEDIVAC_ENERGY_REGEN * 1.0 - bt.energy[0, 1]
+    spent = units.MEDIVAC_ENERGY_START + units.MEDIVAC_ENERGY_REGEN * 28 * DT - bt.energy[0, 1]
     assert spent == pytest.approx(healed / units.HEAL_PER_ENERGY)
     sim.step(bt, *orders([STOP, HEAL, STOP], [0, 0, 0]), ticks=64)
     assert bt.hp[0, 0] == 45.0, "never above full health"
@@ -99,12 +110,12 @@ def test_baneling_splash_hits_every_enemy_within_its_radius_and_kills_it():
 
 
 def test_colossus_line_splash_hits_across_the_shot_not_behind():
-    c, z = units.COLOSSUS.index, units.ZERGLING.index
+    c = units.COLOSSUS.index
     pos = [[10, 10], [16, 10], [16, 11.2], [17.2, 10]]  # target, beside it across the shot, behind it
-    bt = battle([c, z, z, z], pos)
+    bt = battle([c, M, M, M], pos)
     sim.step(bt, *orders([ATTACK, STOP, STOP, STOP], [1, 0, 0, 0]), ticks=1)
-    per_attack = 2 * (units.COLOSSUS.damage + units.COLOSSUS.bonus)
-    np.testing.assert_allclose(bt.hp[0, 1:], [35 - per_attack, 35 - per_attack, 35])
+    per_attack = 2 * (units.COLOSSUS.damage + units.COLOSSUS.bonus)  # marines are light
+    np.testing.assert_allclose(bt.hp[0, 1:], [45 - per_attack, 45 - per_attack, 45])
 
 
 def test_melee_unit_walks_to_its_target_then_hits():
