@@ -1,0 +1,253 @@
+"""``docs/results.md`` and its plots from the study's result files (``benchmarks/results/study``).
+
+Statistics as the field reports them (Agarwal et al., NeurIPS 2021), computed with ``rliable``:
+per task, the mean over seeds with a 95 % stratified-bootstrap confidence interval, at every
+curve point and at the end; across tasks, the interquartile mean (IQM) of a score in [0, 1]
+with its 95 % stratified-bootstrap interval, and the probability that CAID improves on QMIX
+(its interval too). Nothing here is trained; it reads whatever result files exist, so the page
+can be rebuilt at any point of the study.
+
+    python benchmarks/study_report.py                 # or: python benchmarks/study.py report
+    python benchmarks/study_report.py --results DIR --docs DIR
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results" / "study"
+NOTES = ROOT / "benchmarks" / "study_notes.md"
+REPS = 20_000  # bootstrap resamples
+#: SMACv2's published QMIX test win rates (oxwhirl/smacv2, smac2_training_results.pkl, mean over seeds)
+SMACV2_QMIX = {
+    "protoss_5_vs_5": {1_000_000: 0.33, 2_000_000: 0.50, 10_000_000: 0.69},
+    "terran_5_vs_5": {1_000_000: 0.52, 2_000_000: 0.58, 10_000_000: 0.63},
+    "zerg_5_vs_5": {1_000_000: 0.41, 2_000_000: 0.41, 10_000_000: 0.38},
+}
+COMPARED = ("CAID", "QMIX")  # the pair of the aggregate table and the probability of improvement
+
+Run = dict[str, Any]
+
+
+def load(results: Path) -> list[Run]:
+    return [json.loads(p.read_text()) for p in sorted(results.glob("*.json"))]
+
+
+def by_cell(runs: list[Run]) -> dict[tuple[str, str], list[Run]]:
+    """``(group, task) -> label -> runs`` flattened to ``{(task, label): runs}`` within each group."""
+    out: dict[tuple[str, str], list[Run]] = defaultdict(list)
+    for r in runs:
+        out[(r["cell"], r["label"])].append(r)
+    return out
+
+
+def mean_ci(values: np.ndarray) -> tuple[float, float, float]:
+    """Mean over seeds and its 95 % bootstrap interval (rliable's stratified bootstrap, one task)."""
+    from rliable import library as rly
+
+    values = np.asarray(values, dtype=float).reshape(-1, 1)
+    if len(values) < 2:
+        v = float(values.mean())
+        return v, v, v
+    point, interval = rly.get_interval_estimates({"x": values}, lambda s: np.array([s.mean()]), reps=REPS)
+    return float(point["x"][0]), float(interval["x"][0, 0]), float(interval["x"][1, 0])
+
+
+def curve_band(runs: list[Run], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Steps, mean and 95 % bootstrap band over seeds of a curve statistic, on the steps all runs share."""
+    from rliable import library as rly
+
+    n = min(len(r["curve"]) for r in runs)
+    steps = np.array([p["steps"] for p in runs[0]["curve"][:n]])
+    y = np.array([[p.get(key, np.nan) for p in r["curve"][:n]] for r in runs])  # [seeds, points]
+    if len(runs) < 2:
+        return steps, y[0], y[0], y[0]
+    point, interval = rly.get_interval_estimates({"x": y[:, None, :]}, lambda s: s.mean(axis=(0, 1)), reps=2_000)
+    return steps, point["x"], interval["x"][0], interval["x"][1]
+
+
+def fmt(m: tuple[float, float, float], digits: int = 2) -> str:
+    return f"{m[0]:.{digits}f} [{m[1]:.{digits}f}, {m[2]:.{digits}f}]"
+
+
+def task_table(cells: dict[str, list[Run]], metric: str) -> list[str]:
+    head = (f"| setting | seeds | return, train | return, test | {metric}, train | {metric}, test "
+            "| train minutes (mean) | commits |")  # fmt: skip
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for label, runs in cells.items():
+        cols = [label, str(len(runs))]
+        for split in ("final_train", "final_test"):
+            cols.append(fmt(mean_ci([r[split]["return_mean"] for r in runs])))
+        for split in ("final_train", "final_test"):
+            cols.append(fmt(mean_ci([r[split].get(metric, np.nan) for r in runs])))
+        cols.append(f"{np.mean([r['train_seconds'] for r in runs]) / 60:.0f}")
+        cols.append(", ".join(sorted({r["commit"] for r in runs})))
+        lines.append("| " + " | ".join(cols) + " |")
+    return lines
+
+
+def plot_task(ax_return, ax_metric, cells: dict[str, list[Run]], metric: str, title: str) -> None:
+    for label, runs in cells.items():
+        if runs[0]["algo"] == "random":
+            level = np.mean([r["final_train"]["return_mean"] for r in runs])
+            ax_return.axhline(level, color="gray", linestyle="--", label="random policy")
+            continue
+        for ax, key in ((ax_return, "return_mean"), (ax_metric, metric)):
+            x, mean, lo, hi = curve_band(runs, key)
+            (line,) = ax.plot(x, mean, label=f"{label} ({len(runs)} seeds)")
+            ax.fill_between(x, lo, hi, alpha=0.2, color=line.get_color())
+    for ax, ylabel in ((ax_return, "greedy return"), (ax_metric, metric.removesuffix("_mean"))):
+        ax.set_title(title)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(f"{ylabel} (train contexts)")
+        ax.grid(alpha=0.3)
+    ax_return.legend(fontsize=7)
+
+
+def scores(runs_by_task: dict[str, dict[str, list[Run]]], split: str, kind: str) -> dict[str, np.ndarray]:
+    """``label -> [seeds, tasks]`` scores in [0, 1] on the tasks where every compared label ran.
+
+    ``kind="metric"``: the task's success or win rate. ``kind="return"``: the return normalised
+    per task by the random policy (0) and the best final return any run of that task reached (1).
+    """
+    tasks = [t for t, cells in runs_by_task.items() if all(lbl in cells for lbl in COMPARED)]
+    seeds = min(len(runs_by_task[t][lbl]) for t in tasks for lbl in COMPARED) if tasks else 0
+    out: dict[str, np.ndarray] = {}
+    for label in COMPARED:
+        cols = []
+        for t in tasks:
+            runs = sorted(runs_by_task[t][label], key=lambda r: r["seed"])[:seeds]
+            if kind == "metric":
+                cols.append([r[split].get(r["metric"], np.nan) for r in runs])
+                continue
+            everyone = [r for lbl, rs in runs_by_task[t].items() if lbl != "random" for r in rs]
+            best = max(r[split]["return_mean"] for r in everyone)
+            floor = runs_by_task[t].get("random")
+            low = np.mean([r[split]["return_mean"] for r in floor]) if floor else min(
+                r[split]["return_mean"] for r in everyone)  # fmt: skip
+            cols.append([(r[split]["return_mean"] - low) / max(best - low, 1e-9) for r in runs])
+        out[label] = np.array(cols, dtype=float).T.reshape(seeds, len(tasks))
+    return out
+
+
+def aggregate_table(runs_by_task: dict[str, dict[str, list[Run]]]) -> list[str]:
+    from rliable import library as rly
+    from rliable import metrics
+
+    tasks = [t for t, cells in runs_by_task.items() if all(lbl in cells for lbl in COMPARED)]
+    if not tasks:
+        return ["No task has both CAID and QMIX runs yet."]
+    lines = [
+        f"Tasks: {', '.join(f'`{t}`' for t in tasks)}; seeds per task: the fewest any of the two has.",
+        "",
+        "| score | split | IQM, CAID | IQM, QMIX | P(CAID > QMIX) |",
+        "|---|---|---|---|---|",
+    ]
+    for kind, name in (("metric", "success / win rate"), ("return", "normalised return")):
+        for split in ("final_train", "final_test"):
+            s = scores(runs_by_task, split, kind)
+            if s[COMPARED[0]].shape[0] < 2:
+                continue
+            point, interval = rly.get_interval_estimates(
+                s, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=REPS)  # fmt: skip
+            pair = {"p": (s[COMPARED[0]], s[COMPARED[1]])}
+            p_point, p_interval = rly.get_interval_estimates(pair, metrics.probability_of_improvement, reps=REPS)
+            cells = [fmt((point[lbl][0], interval[lbl][0, 0], interval[lbl][1, 0])) for lbl in COMPARED]
+            poi = fmt((float(p_point["p"]), float(p_interval["p"][0, 0]), float(p_interval["p"][1, 0])))
+            lines.append(f"| {name} | {split.removeprefix('final_')} | {cells[0]} | {cells[1]} | {poi} |")
+    return lines
+
+
+def calibration_table(runs_by_task: dict[str, dict[str, list[Run]]]) -> list[str]:
+    # SMACv2's "test" win rate is PyMARL's greedy evaluation on the training distribution: our "train" split
+    lines = ["| race | ours: QMIX at 1M, greedy, train contexts | seeds | SMACv2 QMIX at 1M | at 2M | at 10M "
+             "| ours minus SMACv2 at 1M | ours on test contexts (OOD) |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for task, ref in SMACV2_QMIX.items():
+        runs = runs_by_task.get(task, {}).get("QMIX", [])
+        ref_cols = [f"{ref[b]:.2f}" for b in sorted(ref)]
+        if not runs:
+            lines.append(f"| {task.split('_')[0]} | not run yet | 0 | " + " | ".join(ref_cols) + " | | |")
+            continue
+        test = mean_ci([r["final_test"].get("battle_won_mean", np.nan) for r in runs])
+        train = mean_ci([r["final_train"].get("battle_won_mean", np.nan) for r in runs])
+        lines.append(f"| {task.split('_')[0]} | {fmt(train)} | {len(runs)} | " + " | ".join(ref_cols)
+                     + f" | {train[0] - ref[1_000_000]:+.2f} | {fmt(test)} |")  # fmt: skip
+    return lines
+
+
+def report(results: Path, docs: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = load(results)
+    if not runs:
+        raise SystemExit(f"no result files in {results}: run benchmarks/study.py first")
+    groups: dict[str, dict[str, dict[str, list[Run]]]] = defaultdict(lambda: defaultdict(dict))
+    metrics_of: dict[str, str] = {}
+    for r in runs:
+        groups[r["group"]][r["task"]].setdefault(r["label"], []).append(r)
+        metrics_of[r["task"]] = r["metric"]
+    lines = [
+        "# Results: the reproduction study",
+        "",
+        f"Written by `python benchmarks/study.py report` from the {len(runs)} result files in "
+        f"`{os.path.relpath(results, ROOT)}` (one per run: curve, final evaluations, commit, budget, seed, "
+        "settings, wall time); `python benchmarks/study.py run ...` trains the runs (its docstring says how). "
+        "Every number is a mean over seeds with its 95 % stratified-bootstrap confidence interval in brackets "
+        f"(`rliable`, {REPS:,} resamples); intervals over 3 seeds are wide and say so.",
+        "",
+        "- Table 2 defaults for every algorithm (8 envs, batch 128 episodes, one update per 8 episodes, "
+        "epsilon 1.0 to 0.05 over 50,000 steps, TD(lambda 0.6), Adam 1e-3); CAID on QMIX.",
+        '- Training on `"train"` contexts with `permute_agents=True` (which body or unit stands behind which '
+        'agent name changes every episode). Curves: greedy return on `"train"` contexts, every 20,000 steps. '
+        'Final: 100 new greedy episodes on `"train"` and 100 on `"test"` contexts (never sampled in training).',
+        f"- Machine: {runs[0]['machine']}, two runs at a time, one torch thread each, at `nice 19`; "
+        "train minutes are not a speed measurement.",
+        "",
+    ]
+    order = ("physics", "skirmish", "pilot")
+    for group in sorted(groups, key=lambda g: order.index(g) if g in order else len(order)):
+        tasks = groups[group]
+        fig, axes = plt.subplots(2, len(tasks), figsize=(5.5 * len(tasks), 7), squeeze=False)
+        for i, (task, cells) in enumerate(tasks.items()):
+            plot_task(axes[0, i], axes[1, i], cells, metrics_of[task], task)
+        fig.tight_layout()
+        png = docs / f"results_{group}.png"
+        fig.savefig(png, dpi=100)
+        plt.close(fig)
+        lines += [f"## {group.capitalize()}", "", f"![{group} learning curves]({png.name})", ""]
+        for task, cells in tasks.items():
+            budgets = sorted({r["budget"] for rs in cells.values() for r in rs if r["budget"]})
+            env_id = next(iter(cells.values()))[0]["env_id"]
+            lines += [f"### {task}", "", f"`{env_id}`, {', '.join(f'{b:,}' for b in budgets)} env steps.", ""]
+            lines += task_table(cells, metrics_of[task]) + [""]
+    everything = {t: c for g, ts in groups.items() if g != "pilot" for t, c in ts.items()}
+    lines += ["## Across tasks: CAID against QMIX", "", *aggregate_table(everything), ""]
+    lines += ["## Skirmish calibration against SMACv2", "", *calibration_table(everything), ""]
+    if NOTES.exists():
+        lines += [NOTES.read_text()]
+    (docs / "results.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {docs / 'results.md'} and its plots")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--results", type=Path, default=RESULTS)
+    parser.add_argument("--docs", type=Path, default=ROOT / "docs")
+    args = parser.parse_args()
+    report(args.results, args.docs)
+
+
+if __name__ == "__main__":
+    main()
