@@ -10,20 +10,15 @@ callbacks, ``predict``, ``evaluate``, ``save`` and ``load``. Subclasses choose t
 from __future__ import annotations
 
 import copy
-import io
-import json
-import pickle
-import random
+import os
 import sys
 import time
-import zipfile
 from collections import deque
 from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
 
 import gymnasium as gym
 import numpy as np
-import stable_baselines3
 import torch
 from gymnasium.vector import VectorEnv
 from numpy.typing import NDArray
@@ -33,70 +28,24 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Conve
 from stable_baselines3.common.logger import Logger
 from torch import nn
 
-import caid_algo
 from caid_algo.common.agent import RNNAgent, build_inputs, input_dim
 from caid_algo.common.buffer import EpisodeBatch, EpisodeReplayBuffer
+from caid_algo.common.checks import check_bool, check_device, check_int, check_optional_int, check_path
 from caid_algo.common.defaults import TABLE2
+from caid_algo.common.files import atomic_write
+from caid_algo.common.hparams import check_hparams
+from caid_algo.common.inputs import observation_batch, recurrent_state
+from caid_algo.common.persistence import load_model, save_model
+from caid_algo.common.replay_file import read_buffer, write_buffer
+from caid_algo.common.rng_state import env_rng_states, set_env_rng_states
 from caid_algo.common.runner import EnvLike, EpisodeRunner, JointDims, check_joint_spaces, make_vector_env
 from caid_algo.common.targets import td_lambda_targets
+from caid_algo.common.task_info import describe_env
+
+__all__ = ["ValueDecomposition", "env_rng_states", "set_env_rng_states", "unroll"]
 
 SelfVD = TypeVar("SelfVD", bound="ValueDecomposition")
 RecurrentState = tuple[NDArray[np.float32], NDArray[np.int64]]
-
-
-def _rng_slots(venv: Any) -> list[tuple[str, Any, str, int | None]]:
-    """Where the numpy generators an env draws from live: ``(path, owner, attribute, list index)``.
-
-    Follows ``envs`` (a ``SyncVectorEnv``), ``env`` (wrappers, ``JointAgentEnv``) and
-    ``engine`` (the cmarl core, whose ``rngs`` hold one generator per batched env), and takes
-    ``np_random`` / ``_np_random`` / ``rng`` / ``rngs`` from each object's own attributes (a
-    gymnasium ``np_random`` property is not triggered; an unset ``_np_random`` is a slot too).
-    """
-    slots: list[tuple[str, Any, str, int | None]] = []
-    seen: set[int] = set()
-
-    def visit(obj: Any, path: str) -> None:
-        if id(obj) in seen or not hasattr(obj, "__dict__"):
-            return
-        seen.add(id(obj))
-        attrs = vars(obj)
-        for name in ("np_random", "_np_random", "rng", "rngs"):
-            value = attrs.get(name, False)
-            if isinstance(value, list):
-                slots.extend((f"{path}.{name}[{i}]", obj, name, i) for i, v in enumerate(value)
-                             if isinstance(v, np.random.Generator))  # fmt: skip
-            elif isinstance(value, np.random.Generator) or (value is None and name.endswith("np_random")):
-                slots.append((f"{path}.{name}", obj, name, None))
-        for name in ("envs", "env", "engine", "vector_env"):
-            child = attrs.get(name)
-            for i, c in enumerate(child) if isinstance(child, list | tuple) else [(None, child)]:
-                if c is not None:
-                    visit(c, f"{path}.{name}" + ("" if i is None else f"[{i}]"))
-
-    visit(venv, "env")
-    return slots
-
-
-def env_rng_states(venv: Any) -> dict[str, dict[str, Any]]:
-    """The bit-generator states of every generator of :func:`_rng_slots` that is set."""
-    out = {}
-    for path, owner, name, i in _rng_slots(venv):
-        g = getattr(owner, name) if i is None else getattr(owner, name)[i]
-        if isinstance(g, np.random.Generator):
-            out[path] = g.bit_generator.state
-    return out
-
-
-def set_env_rng_states(venv: Any, states: dict[str, dict[str, Any]]) -> None:
-    """Give the env's generators the states :func:`env_rng_states` took (unset ones are created)."""
-    for path, owner, name, i in _rng_slots(venv):
-        if path not in states:
-            continue
-        g = getattr(owner, name) if i is None else getattr(owner, name)[i]
-        if not isinstance(g, np.random.Generator):
-            g = np.random.Generator(getattr(np.random, states[path]["bit_generator"])())
-            setattr(owner, name, g)
-        g.bit_generator.state = states[path]
 
 
 def unroll(agent: RNNAgent, batch: EpisodeBatch, n_actions: int, agent_id: bool) -> torch.Tensor:
@@ -170,35 +119,34 @@ class ValueDecomposition:
         device: str | torch.device = "auto",
         _dims: JointDims | None = None,
     ) -> None:
-        if batch_size > buffer_size:
-            raise ValueError(f"batch_size {batch_size} exceeds buffer_size {buffer_size}")
-        for name, value in (("gamma", gamma), ("td_lambda", td_lambda)):
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {value}")
-        self.hparams: dict[str, Any] = {
+        # every argument is checked before anything is built: names the argument, the value and what was expected
+        self.hparams: dict[str, Any] = check_hparams({
             "learning_rate": learning_rate, "buffer_size": buffer_size, "batch_size": batch_size, "gamma": gamma,
             "td_lambda": td_lambda, "target_update_interval": target_update_interval, "max_grad_norm": max_grad_norm,
             "exploration_initial_eps": exploration_initial_eps, "exploration_final_eps": exploration_final_eps,
             "exploration_steps": exploration_steps, "train_every_episodes": train_every_episodes, "n_envs": n_envs,
             "obs_agent_id": obs_agent_id, "policy_kwargs": policy_kwargs, "tensorboard_log": tensorboard_log,
             "verbose": verbose, "seed": seed,
-        }  # fmt: skip
+        })  # fmt: skip
+        device = check_device("device", device)
         self.hparams.update(self._extra_hparams())
         for k, v in self.hparams.items():
             setattr(self, k, v)
-        self.obs_agent_id = self.default_obs_agent_id if obs_agent_id is None else obs_agent_id
-        self.train_every_episodes = train_every_episodes or n_envs
-        self.policy_kwargs = dict(policy_kwargs or {})
+        self.obs_agent_id = self.default_obs_agent_id if self.obs_agent_id is None else self.obs_agent_id
+        self.train_every_episodes = self.train_every_episodes or self.n_envs
+        self.policy_kwargs = dict(self.policy_kwargs or {})
         self.device = utils.get_device(device)
-        if seed is not None:
-            utils.set_random_seed(seed)
-        self.rng = np.random.default_rng(seed)
+        if self.seed is not None:
+            utils.set_random_seed(self.seed)
+        self.rng = np.random.default_rng(self.seed)
         self.env: VectorEnv | None = None
         self._env_source = env if isinstance(env, str) else None  # evaluate() builds fresh copies from an id
+        self.env_description: dict[str, Any] | None = None  # the task and context settings, saved with the model
         if env is not None:
-            self.env = make_vector_env(env, n_envs)
+            self.env = make_vector_env(env, self.n_envs)
             self.n_envs = self.env.num_envs
             self.dims = check_joint_spaces(self.env)
+            self.env_description = describe_env(self.env, env)
         elif _dims is not None:
             self.dims = _dims
         else:
@@ -208,7 +156,7 @@ class ValueDecomposition:
         self._resume: dict[str, Any] | None = None  # what load() restored for an exact resume
         self._logger: Logger | None = None
         self.ep_info_buffer: deque[dict[str, Any]] = deque(maxlen=100)
-        self.replay_buffer = EpisodeReplayBuffer(buffer_size, seed)
+        self.replay_buffer = EpisodeReplayBuffer(self.buffer_size, self.seed)
         self.runner: EpisodeRunner | None = None
         self._setup_model()
 
@@ -349,19 +297,21 @@ class ValueDecomposition:
         :param episode_start: ``[B]`` True where an episode starts (its state is reset).
         :param deterministic: greedy actions; otherwise epsilon-greedy at the current exploration rate.
         :return: actions (``[n]`` or ``[B, n]``) and the next recurrent state.
+        :raises TypeError, ValueError: for an observation of the wrong width or dimensions, NaN or infinite
+            observations, a mask of the wrong shape or one that allows an agent no action, a state that
+            does not fit (:mod:`caid_algo.common.inputs`).
         """
-        single = np.asarray(observation["obs"]).ndim == 2
-        obs = {k: np.asarray(observation[k])[None] if single else np.asarray(observation[k]) for k in ("obs",)}
-        mask = observation.get("action_mask")
-        shape = obs["obs"].shape[:2] + (self.dims.n_actions,)
-        obs["action_mask"] = np.ones(shape, np.int8) if mask is None else np.asarray(mask).reshape(shape)
-        b, n = shape[:2]
-        if state is None:
+        deterministic = check_bool("deterministic", deterministic)
+        obs, single = observation_batch(observation, self.dims)
+        b, n = obs["obs"].shape[:2]
+        hidden_np, last_np, starts = recurrent_state(state, episode_start, b, self.dims, self.agent.hidden_dim)
+        if hidden_np is None or last_np is None:
             hidden, last = self.agent.init_hidden(b, n), torch.full((b, n), -1, dtype=torch.long)
         else:
-            hidden, last = torch.as_tensor(state[0], device=self.device), torch.as_tensor(state[1])
-        if episode_start is not None:
-            start = torch.as_tensor(np.asarray(episode_start, bool).reshape(b), device=self.device)
+            hidden = torch.as_tensor(hidden_np, dtype=torch.float32, device=self.device)
+            last = torch.as_tensor(last_np, dtype=torch.long)
+        if starts is not None:
+            start = torch.as_tensor(starts, device=self.device)
             hidden = hidden.masked_fill(start[:, None, None], 0.0)
             last = last.masked_fill(start[:, None].cpu(), -1)
         actions, hidden = self._act(obs, hidden, last.to(self.device), 0.0 if deterministic else self.exploration_rate)
@@ -373,11 +323,13 @@ class ValueDecomposition:
 
         Evaluating on the training env itself interrupts its episodes: the next :meth:`learn` restarts them.
 
-        :param n_episodes: episodes to average over.
+        :param n_episodes: episodes to average over, an integer >= 1.
         :param env: where to evaluate (any form the constructor takes).
         :param seed: reset seed of the evaluation env.
         :return: ``return_mean`` and the mean of every scalar metric the env reports in ``info["episode"]``.
         """
+        n_episodes = check_int("n_episodes", n_episodes, low=1)
+        seed = check_optional_int("seed", seed, low=0)
         source = env if env is not None else self._env_source
         if source is not None:
             venv = make_vector_env(source, 1 if isinstance(source, ParallelEnv | gym.Env) else self.n_envs)
@@ -460,13 +412,22 @@ class ValueDecomposition:
         exactly (an env whose episodes never end needs a time limit). With several envs ``learn``
         stops at the total (their episodes are not aligned).
 
+        :param total_timesteps: env steps to collect, an integer >= 0.
         :param callback: SB3 callback(s); one returning False stops training.
-        :param log_interval: episodes between logger dumps.
+        :param log_interval: episodes between logger dumps (0: never).
         :param tb_log_name: tensorboard run name (default: the class name).
         :param reset_num_timesteps: restart the step counter (and the logger's run).
         :param progress_bar: show SB3's tqdm/rich progress bar.
         :return: self.
+        :raises TypeError, ValueError: for a bad argument (``learn(-100)``, ``learn(1e5)``, ``learn(nan)``),
+            before anything changes.
         """
+        total_timesteps = check_int("total_timesteps", total_timesteps, low=0)
+        log_interval = check_int("log_interval", log_interval, low=0)
+        if tb_log_name is not None and not isinstance(tb_log_name, str):
+            raise TypeError(f"tb_log_name must be None or a str, got {tb_log_name!r}")
+        reset_num_timesteps = check_bool("reset_num_timesteps", reset_num_timesteps)
+        progress_bar = check_bool("progress_bar", progress_bar)
         if self.env is None:
             raise ValueError("this model has no env: load(path, env=...) to train it")
         if reset_num_timesteps:
@@ -483,7 +444,7 @@ class ValueDecomposition:
             self.runner = EpisodeRunner(self.env)
             b, n = self.env.num_envs, self.dims.n_agents
             resume, self._resume = self._resume, None
-            if resume is not None and resume["at_boundary"] and not reset_num_timesteps:
+            if resume is not None and resume["at_boundary"] and resume["n_envs"] == b and not reset_num_timesteps:
                 self._resume_at_boundary(resume)
             else:
                 self.runner.reset(seed=self.seed)
@@ -576,86 +537,70 @@ class ValueDecomposition:
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str) -> None:
-        """Write one zip: parameters, target copies, optimiser, counters, hyperparameters, versions and RNG states.
+        """Write one zip of data only (:mod:`caid_algo.common.model_file`): parameters, target copies, optimiser,
+        counters, hyperparameters, the task and its context settings, versions and RNG states.
 
+        The write is atomic (a temporary file beside ``path``, synced, then renamed): a save
+        interrupted at any point, ``KeyboardInterrupt`` included, leaves the previous file intact.
         With ``n_envs=1`` a save after :meth:`learn` (which then ends on the step that finishes an
         episode) resumes exactly: :meth:`load`, :meth:`load_replay_buffer` and
         ``learn(..., reset_num_timesteps=False)`` continue as if training had never stopped. A save
         in the middle of an episode (a callback stopped ``learn``; several envs) resumes with a
         freshly seeded reset instead.
+
+        :param path: the file; ``.zip`` is appended when missing.
+        :raises TypeError, ValueError: if ``path`` is not a file path (None, empty).
         """
-        path = str(path)
-        if not path.endswith(".zip"):
-            path += ".zip"
-        data = {
-            "class": type(self).__name__, "hparams": self.hparams, "dims": self.dims.__dict__,
-            "counters": {"num_timesteps": self.num_timesteps, "n_episodes": self.n_episodes,
-                         "n_updates": self.n_updates, "last_target_episode": self._last_target_episode,
-                         "episodes_since_train": self._episodes_since_train},
-            "versions": {"caid_algo": caid_algo.__version__, "torch": torch.__version__,
-                         "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__},
-        }  # fmt: skip
-        params = io.BytesIO()
-        state = {"online": self.online.state_dict(), "target": self.target.state_dict()}
-        torch.save({**state, "optimizer": self.optimizer.state_dict()}, params)
-        runner = self.runner
-        resume = {
-            "torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
-            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
-            "rng": self.rng.bit_generator.state,
-            "at_boundary": runner is not None and bool(runner._resetting.all()),
-            "env_rngs": env_rng_states(self.env) if self.env is not None else {},
-        }  # fmt: skip
-        with zipfile.ZipFile(path, "w") as zf:
-            zf.writestr("data.json", json.dumps(data, indent=2, default=str))
-            zf.writestr("parameters.pt", params.getvalue())
-            zf.writestr("resume.pkl", pickle.dumps(resume))
+        path = check_path("path", path)
+        save_model(self, path if path.endswith(".zip") else path + ".zip")
 
     @classmethod
-    def load(cls: type[SelfVD], path: str, env: EnvLike | None = None, device: str | torch.device = "auto") -> SelfVD:
+    def load(
+        cls: type[SelfVD],
+        path: str,
+        env: EnvLike | None = None,
+        device: str | torch.device = "auto",
+        *,
+        n_envs: int | None = None,
+        allow_other_task: bool = False,
+    ) -> SelfVD:
         """Rebuild a model saved by :meth:`save`; ``env`` is needed only to train or evaluate.
 
-        :raises ValueError: if the file holds another algorithm or ``env``'s spaces differ from the saved ones.
+        Nothing in the file is unpickled, and a file that fails any check changes nothing (the
+        global generators included).
+
+        :param path: the file (``.zip`` is appended when no file has the name as given).
+        :param env: any form the constructor takes, with the saved spaces.
+        :param device: where the networks go.
+        :param n_envs: episodes collected in parallel, if not the saved number; a single env instance (a
+            ParallelEnv or a joint-view ``gymnasium.Env``) gets 1 without asking. The saved training cadence
+            (``train_every_episodes``) is kept.
+        :param allow_other_task: load onto an env whose task (Gymnasium id or env name) differs from the saved
+            one, with a warning, instead of refusing. Other context settings that differ
+            (``context_distribution``, ``max_cycles``, ...) only warn: evaluating out of distribution is normal.
+        :raises FileNotFoundError: if there is no file.
+        :raises caid_algo.common.files.ModelFileError: (a ``ValueError``) if the file is damaged, of an older
+            format, of another algorithm (the message says which ``load`` to use) or inconsistent.
+        :raises ValueError: if ``env``'s spaces differ from the saved ones, or its task does (see above).
         """
-        path = str(path)
-        if not path.endswith(".zip") and not zipfile.is_zipfile(path):
+        path = check_path("path", path)
+        if not path.endswith(".zip") and not os.path.isfile(path):
             path += ".zip"
-        with zipfile.ZipFile(path) as zf:
-            data = json.loads(zf.read("data.json"))
-            params = torch.load(io.BytesIO(zf.read("parameters.pt")), map_location="cpu", weights_only=True)
-            resume = pickle.loads(zf.read("resume.pkl")) if "resume.pkl" in zf.namelist() else None
-        if data["class"] != cls.__name__:
-            raise ValueError(f"{path} holds a {data['class']} model, not {cls.__name__}; use {data['class']}.load")
-        dims = JointDims(**data["dims"])
-        model = cls(env, device=device, _dims=dims, **data["hparams"])
-        if model.dims != dims:
-            raise ValueError(f"env spaces {model.dims} do not match the saved model's {dims}")
-        model.online.load_state_dict(params["online"])
-        model.target.load_state_dict(params["target"])
-        model.optimizer.load_state_dict(params["optimizer"])
-        c = data["counters"]
-        model.num_timesteps, model.n_episodes, model.n_updates = c["num_timesteps"], c["n_episodes"], c["n_updates"]
-        model._last_target_episode = c["last_target_episode"]
-        model._episodes_since_train = c.get("episodes_since_train", 0)
-        if resume is not None:
-            torch.set_rng_state(resume["torch"])
-            np.random.set_state(resume["numpy"])
-            random.setstate(resume["python"])
-            if resume["cuda"] is not None and torch.cuda.is_available():
-                torch.cuda.set_rng_state_all(resume["cuda"])
-            model.rng.bit_generator.state = resume["rng"]
-            model._resume = resume
-        return model
+        return load_model(cls, path, env, check_device("device", device), n_envs, allow_other_task)
 
     def save_replay_buffer(self, path: str) -> None:
-        """Pickle the replay buffer's episodes and sampling generator."""
-        with open(path, "wb") as f:
-            pickle.dump({"episodes": self.replay_buffer.episodes, "pos": self.replay_buffer.pos,
-                         "rng": self.replay_buffer.rng.bit_generator.state}, f)  # fmt: skip
+        """Write the replay buffer's episodes, ring position and sampling generator as plain arrays, atomically.
+
+        The format: :mod:`caid_algo.common.replay_file` (``numpy.load(path, allow_pickle=False)`` reads it).
+        """
+        path = check_path("path", path)
+        atomic_write(path, lambda f: write_buffer(f, self.replay_buffer, self.dims))
 
     def load_replay_buffer(self, path: str) -> None:
-        """Restore what :meth:`save_replay_buffer` wrote."""
-        with open(path, "rb") as f:
-            data = pickle.load(f)
-        self.replay_buffer.episodes, self.replay_buffer.pos = data["episodes"], data["pos"]
-        self.replay_buffer.rng.bit_generator.state = data["rng"]
+        """Restore what :meth:`save_replay_buffer` wrote; a file that fails any check leaves the buffer as it was.
+
+        :raises FileNotFoundError: if there is no file.
+        :raises caid_algo.common.files.ModelFileError: if it is damaged, of another format, or does not fit
+            this model (spaces, ``buffer_size``).
+        """
+        read_buffer(check_path("path", path), self.replay_buffer, self.dims)

@@ -1,0 +1,192 @@
+"""Argument checks for the public entry points: one style of error everywhere.
+
+Every check either returns the value (as the plain Python type, so that it can be saved as
+JSON) or raises ``TypeError`` (the wrong kind of value) or ``ValueError`` (the right kind, out
+of range), with a message of the form ``name must be <expected>, got <value>``. Nothing is coerced: a float
+is never rounded to an integer, a string is never read as a number or a boolean.
+
+>>> check_int("batch_size", 32, low=1)
+32
+>>> check_int("batch_size", 0, low=1)
+Traceback (most recent call last):
+...
+ValueError: batch_size must be an integer >= 1, got 0
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import os
+from collections.abc import Collection, Mapping
+from typing import Any
+
+import numpy as np
+import torch
+
+
+def _shown(value: Any) -> str:
+    """The value as an error message shows it (long reprs cut, so that a huge array stays readable)."""
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def is_integer(value: Any) -> bool:
+    """Whether ``value`` is an integer: ``int`` or a numpy integer, never ``bool`` (nor ``np.bool_``)."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool | np.bool_)
+
+
+def check_int(name: str, value: Any, *, low: int | None = None, high: int | None = None) -> int:
+    """An integer in ``[low, high]`` (either bound optional).
+
+    :raises TypeError: for anything but ``int`` or a numpy integer (``bool`` and floats included).
+    :raises ValueError: outside the bounds.
+    """
+    expected = "an integer" + _bounds_text(low, high, False, False)
+    if not is_integer(value):
+        raise TypeError(f"{name} must be {expected}, got {_shown(value)} ({type(value).__name__})")
+    value = int(value)
+    if (low is not None and value < low) or (high is not None and value > high):
+        raise ValueError(f"{name} must be {expected}, got {value}")
+    return value
+
+
+def check_optional_int(name: str, value: Any, *, low: int | None = None, high: int | None = None) -> int | None:
+    """None, or an integer as :func:`check_int` wants it."""
+    return None if value is None else check_int(name, value, low=low, high=high)
+
+
+def check_real(
+    name: str,
+    value: Any,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """A finite real number in ``[low, high]`` (``(low`` / ``high)`` when open); integers are real numbers too.
+
+    :raises TypeError: for bools, strings, complex numbers and other non-reals.
+    :raises ValueError: for NaN, infinities and values outside the bounds.
+    """
+    bounds = _bounds_text(low, high, low_open, high_open)
+    if not isinstance(value, numbers.Real) or isinstance(value, bool | np.bool_):
+        raise TypeError(f"{name} must be a finite number{bounds}, got {_shown(value)} ({type(value).__name__})")
+    value = float(value)
+    below = low is not None and (value <= low if low_open else value < low)
+    above = high is not None and (value >= high if high_open else value > high)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number{bounds}, got {value}")
+    if below or above:
+        raise ValueError(f"{name} must be{bounds}, got {value}")
+    return value
+
+
+def _bounds_text(low: float | None, high: float | None, low_open: bool, high_open: bool) -> str:
+    if low is not None and high is not None:
+        return f" in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+    if low is not None:
+        return f" {'>' if low_open else '>='} {low}"
+    if high is not None:
+        return f" {'<' if high_open else '<='} {high}"
+    return ""
+
+
+def check_bool(name: str, value: Any) -> bool:
+    """``True`` or ``False`` (``np.bool_`` too); ``0``, ``1``, ``"no"`` and None are refused."""
+    if not isinstance(value, bool | np.bool_):
+        raise TypeError(f"{name} must be True or False, got {_shown(value)} ({type(value).__name__})")
+    return bool(value)
+
+
+def check_optional_bool(name: str, value: Any) -> bool | None:
+    """None, or a boolean as :func:`check_bool` wants it."""
+    return None if value is None else check_bool(name, value)
+
+
+def check_choice(name: str, value: Any, choices: Collection[str]) -> str:
+    """One of ``choices`` (strings)."""
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {sorted(choices)}, got {_shown(value)}")
+    return value
+
+
+def check_path(name: str, value: Any) -> str:
+    """A file path: a non-empty ``str`` or ``os.PathLike`` of one (None would be written as ``./None``)."""
+    if not isinstance(value, str | os.PathLike):
+        raise TypeError(
+            f"{name} must be a file path (str or os.PathLike), got {_shown(value)} ({type(value).__name__})"
+        )
+    path = os.fspath(value)
+    if not isinstance(path, str) or not path or path.endswith(os.sep):
+        raise ValueError(
+            f"{name} must be the path of a file (not empty, not ending in a separator), got {_shown(value)}"
+        )
+    return path
+
+
+def check_optional_path(name: str, value: Any) -> str | None:
+    """None, or a path as :func:`check_path` wants it (a folder is allowed: log folders)."""
+    if value is None:
+        return None
+    if not isinstance(value, str | os.PathLike) or not isinstance(os.fspath(value), str) or not os.fspath(value):
+        raise TypeError(f"{name} must be None or a non-empty path (str or os.PathLike), got {_shown(value)}")
+    return os.fspath(value)
+
+
+def check_seed(name: str, value: Any) -> int | None:
+    """None or an integer in ``[0, 2**32 - 1]`` (what numpy's global seeding accepts)."""
+    return check_optional_int(name, value, low=0, high=2**32 - 1)
+
+
+def check_device(name: str, value: Any) -> str | torch.device:
+    """``"auto"``, a ``torch.device`` or a string torch reads as one (``"cpu"``, ``"cuda:0"``)."""
+    if isinstance(value, torch.device) or value == "auto":
+        return value
+    if not isinstance(value, str):
+        raise TypeError(f"{name} must be 'auto', a device string or a torch.device, got {_shown(value)}")
+    try:
+        torch.device(value)
+    except RuntimeError as e:  # torch's own parse error; say it in our words
+        raise ValueError(f"{name} must be 'auto', 'cpu', 'cuda' or 'cuda:<index>', got {value!r} ({e})") from None
+    return value
+
+
+def check_keys(name: str, mapping: Any, allowed: Collection[str]) -> dict[str, Any]:
+    """A dict whose keys are all in ``allowed`` (a misspelt key is an error that lists the valid ones)."""
+    if not isinstance(mapping, Mapping):
+        raise TypeError(f"{name} must be a dict with keys among {sorted(allowed)}, got {_shown(mapping)}")
+    unknown = [k for k in mapping if k not in allowed]
+    if unknown:
+        raise ValueError(f"{name} has unknown key(s) {unknown}; valid keys: {sorted(allowed)}")
+    return dict(mapping)
+
+
+def check_array(
+    name: str, value: Any, *, ndims: Collection[int], kinds: str = "biuf", finite: bool = False
+) -> np.ndarray:
+    """A numeric array (anything ``np.asarray`` reads without copying objects) of one of ``ndims`` dimensions.
+
+    :param kinds: the accepted numpy dtype kinds (``b`` bool, ``i``/``u`` integers, ``f`` floats).
+    :param finite: refuse NaN and infinities.
+    """
+    try:
+        array = np.asarray(value)
+    except (ValueError, TypeError) as e:  # ragged nested lists
+        raise ValueError(f"{name} must be a numeric array, got {_shown(value)} ({e})") from None
+    if array.dtype.kind not in kinds:
+        raise TypeError(f"{name} must be a numeric array (dtype kind in {kinds!r}), got dtype {array.dtype}")
+    if array.ndim not in ndims:
+        dims = " or ".join(map(str, sorted(ndims)))
+        raise ValueError(f"{name} must be an array of {dims} dimensions, got shape {array.shape}")
+    if finite and array.dtype.kind == "f" and not np.isfinite(array).all():
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(array))[0])
+        raise ValueError(f"{name} must hold finite values, got {array[bad]} at index {bad}")
+    return array
+
+
+def check_shape(name: str, array: np.ndarray, expected: tuple[int, ...], meaning: str) -> None:
+    """``array.shape == expected``; ``meaning`` says what the axes are (``"[B, n, obs_dim]"``)."""
+    if array.shape != expected:
+        raise ValueError(f"{name} must have shape {expected} ({meaning}), got {array.shape}")
