@@ -207,15 +207,22 @@ def train_run(cell_name: str, seed: int, cfg: dict[str, Any]) -> dict[str, Any]:
     algo_cls = getattr(caid_algo, cell.algo)
     newest = ckpts.newest()
     progress: dict[str, Any] = {"curve": [], "train_seconds": 0.0, "resumes": 0, "next_eval": 0}
+    model = None
     if newest is not None:
-        progress = json.loads((newest / "progress.json").read_text())
-        model = algo_cls.load(str(newest / "model.zip"), env=make_vec(cell, "train"))
-        model.load_replay_buffer(str(newest / "replay_buffer.pkl"))
+        try:
+            progress = json.loads((newest / "progress.json").read_text())
+            model = algo_cls.load(str(newest / "model.zip"), env=make_vec(cell, "train"))
+            model.load_replay_buffer(str(newest / "replay_buffer.pkl"))
+        except (OSError, ValueError, KeyError) as err:  # e.g. a checkpoint of an older model-file format
+            print(f"{name}: cannot resume from {newest} ({err}); deleting it and starting over", flush=True)
+            shutil.rmtree(newest)
+            progress, model = {"curve": [], "train_seconds": 0.0, "resumes": 0, "next_eval": 0}, None
+    if model is not None:
         progress["resumes"] += 1
         # the env resets restart from a seed: a new one, so that the resumed run does not replay its first contexts
         model.seed = seed + 1_000_003 * progress["resumes"]
         print(f"{name}: resuming at {model.num_timesteps:,} steps from {newest}", flush=True)
-    else:
+    if model is None:
         model = algo_cls(make_vec(cell, "train"), seed=seed, **cell.algo_kwargs)
     eval_env = make_vec(cell, "train")
     segment_start = time.perf_counter()
