@@ -20,7 +20,10 @@ Usage::
     python benchmarks/skirmish_scripted.py --env-kwargs '{"difficulty": "normal"}'
 
 ``--env-kwargs`` (a JSON object) goes to the task's constructor, so the script runs against
-older versions of the package too (``PYTHONPATH=<a git archive of an older commit>``).
+older versions of the package too (``PYTHONPATH=<a git archive of an older commit>``). With
+``{"smacv2_observation_quirk": true}`` it also reports the share of live agent-steps in
+which the quirk hides at least one enemy the agent sees (the policy reads the battle state,
+so its results do not change).
 """
 
 from __future__ import annotations
@@ -80,9 +83,14 @@ def play(scenario: str, episodes: int, env_kwargs: dict) -> dict[str, float]:
     lost = np.zeros(episodes, bool)
     timeout = np.zeros(episodes, bool)
     length = np.zeros(episodes, np.int64)
+    hidden = agent_steps = 0
+    quirk = bool(env_kwargs.get("smacv2_observation_quirk", False))
     while not engine.done.all():
         before = engine.done.copy()
         engine.step(task.by_agent(focus_fire(task, full_hp)))
+        if quirk:
+            h, live = _quirk_hidden(task, ~before)
+            hidden, agent_steps = hidden + h, agent_steps + live
         ended = engine.done & ~before
         won |= ended & task._won
         lost |= ended & engine.terminated & ~task._won
@@ -93,7 +101,22 @@ def play(scenario: str, episodes: int, env_kwargs: dict) -> dict[str, float]:
         "loss": float(lost.mean()),
         "timeout": float(timeout.mean()),
         "mean_length": float(length.mean()),
+        "quirk_hidden": hidden / agent_steps if agent_steps else float("nan"),
     }
+
+
+def _quirk_hidden(task: SkirmishTask, live_envs: NDArray[np.bool_]) -> tuple[int, int]:
+    """``(agent-steps losing a visible enemy to SMACv2's quirk, live agent-steps)`` of this step."""
+    from cmarl_envs.skirmish.sim import SIGHT  # only versions with the quirk get here
+
+    bt, n = task.battle, task.n_allies
+    alive = bt.hp > 0
+    d = bt.pos[:, n:, None, :] - bt.pos[:, None, :n, :]  # [B, m, n, 2]
+    visible = alive[:, None, :n] & alive[:, n:, None] & (np.sqrt((d * d).sum(-1)) < SIGHT[bt.utype[:, None, :n]])
+    m = bt.hp.shape[1] - n
+    before_cut = np.arange(m)[None, :, None] < task.cut[:, None, :]  # [B, m, n]
+    lost = (visible & before_cut).any(1) & live_envs[:, None]  # [B, n]
+    return int(lost.sum()), int((alive[:, :n] & live_envs[:, None]).sum())
 
 
 def main() -> None:
@@ -108,15 +131,17 @@ def main() -> None:
     if not isinstance(env_kwargs, dict):
         raise SystemExit(f"--env-kwargs={args.env_kwargs!r}: expected a JSON object")
     print(f"{args.episodes} train episodes per scenario, seeds 0..{args.episodes - 1}, env kwargs {env_kwargs}")
-    print("| scenario | win | loss | timeout | mean length (steps) | seconds |")
-    print("|---|---|---|---|---|---|")
+    quirk = bool(env_kwargs.get("smacv2_observation_quirk", False))
+    header = "| scenario | win | loss | timeout | mean length (steps) | seconds |"
+    print(header + (" quirk-hidden agent-steps |" * quirk))
+    print("|---|---|---|---|---|---|" + ("---|" * quirk))
     for scenario in args.scenarios:
         t0 = time.perf_counter()
         r = play(scenario, args.episodes, env_kwargs)
         sec = time.perf_counter() - t0
         print(
             f"| {scenario} | {100 * r['win']:.1f} % | {100 * r['loss']:.1f} % | {100 * r['timeout']:.1f} % "
-            f"| {r['mean_length']:.1f} | {sec:.1f} |"
+            f"| {r['mean_length']:.1f} | {sec:.1f} |" + (f" {100 * r['quirk_hidden']:.1f} % |" * quirk)
         )
 
 
