@@ -12,10 +12,10 @@ every episode (the situation CAID's identities are for).
 
 Each run writes ``<out>/<task>__<algo>__s<seed>.json`` and is skipped when that file exists,
 so the benchmark can be run in pieces; runs go ``--jobs`` at a time, one torch thread each.
-``--report`` (also done after the runs) writes ``docs/results.md`` and its plot
-``docs/results_learning.png`` from whatever JSON files there are (with another ``--out``,
-``results.md`` and the plot go into that folder instead) (needs matplotlib, in the
-``bench`` extra).
+``--report`` (also done after the runs) writes ``results.md`` and its plot
+``results_learning.png`` into the ``--out`` folder from whatever JSON files there are (needs
+matplotlib, in the ``bench`` extra). The paper-budget study with its statistics is
+``benchmarks/study.py``, whose report is ``docs/results.md``.
 
     python benchmarks/learning.py --steps 100000 --jobs 2
     python benchmarks/learning.py --report
@@ -276,9 +276,8 @@ def main() -> None:
     parser.add_argument("--report", action="store_true", help="only write docs/results.md from existing runs")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    # The project's page only from the project's runs: a scratch --out gets its report beside its runs.
-    docs = ROOT / "docs" if args.out.resolve() == DEFAULT_OUT.resolve() else args.out
-    doc, plot = docs / "results.md", docs / "results_learning.png"
+    # docs/results.md is the study's page (benchmarks/study.py); this report stays beside its runs
+    doc, plot = args.out / "results.md", args.out / "results_learning.png"
     if not args.report:
         cfg = {k: getattr(args, k) for k in ("steps", "eval_every", "eval_episodes", "final_episodes")}
         cfg.update(out=str(args.out), commit=commit())
