@@ -148,7 +148,7 @@ def check_device(name: str, value: Any) -> str | torch.device:
         raise TypeError(f"{name} must be 'auto', a device string or a torch.device, got {_shown(value)}")
     try:
         torch.device(value)
-    except RuntimeError as e:  # torch's own parse error; say it in our words
+    except (RuntimeError, ValueError, TypeError) as e:  # torch's own parse error; say it in our words
         raise ValueError(f"{name} must be 'auto', 'cpu', 'cuda' or 'cuda:<index>', got {value!r} ({e})") from None
     return value
 

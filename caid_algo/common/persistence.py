@@ -192,7 +192,10 @@ def load_model(
         c = data["counters"]
         model.num_timesteps, model.n_episodes, model.n_updates = c["num_timesteps"], c["n_episodes"], c["n_updates"]
         model._last_target_episode, model._episodes_since_train = c["last_target_episode"], c["episodes_since_train"]
-        set_global_states(states)
+        try:
+            set_global_states(states)
+        except RNGStateError as e:
+            raise ModelFileError(f"{path}: {e}") from None
         model.rng = np.random.Generator(bit_generator(states["model"], "model"))
         model._resume = {**data["resume"], "env_rngs": states["env"]}
     return model

@@ -53,7 +53,7 @@ def bit_generator(state: Any, where: str) -> np.random.BitGenerator:
     gen = BIT_GENERATORS[kind]()
     try:
         gen.state = state
-    except (TypeError, ValueError, KeyError, OverflowError) as e:
+    except Exception as e:  # numpy's setters raise TypeError, ValueError, KeyError, OverflowError...
         raise RNGStateError(f"{where}: not a valid {kind} state ({type(e).__name__}: {e})") from None
     return gen
 
@@ -68,12 +68,18 @@ def global_states() -> dict[str, Any]:
     }
 
 
+def _byte_tensor(value: Any, where: str) -> torch.Tensor:
+    if not isinstance(value, list) or not all(type(b) is int and 0 <= b <= 255 for b in value):
+        raise RNGStateError(f"{where}: expected a generator state as a list of bytes (integers 0-255)")
+    return torch.tensor(value, dtype=torch.uint8)
+
+
 def _torch_state(value: Any, where: str) -> torch.Tensor:
+    state = _byte_tensor(value, where)
     try:
-        state = torch.tensor(value, dtype=torch.uint8)
         torch.Generator().set_state(state)  # a scratch generator: the live one is left alone
-    except (TypeError, ValueError, RuntimeError, OverflowError) as e:
-        raise RNGStateError(f"{where}: expected torch's generator state (a list of bytes) ({e})") from None
+    except RuntimeError as e:
+        raise RNGStateError(f"{where}: not a state of torch's CPU generator ({e})") from None
     return state
 
 
@@ -82,7 +88,7 @@ def _python_state(value: Any, where: str) -> tuple[Any, ...]:
         version, internal, gauss = value
         state = (version, tuple(internal), gauss)
         random.Random().setstate(state)
-    except (TypeError, ValueError, OverflowError) as e:
+    except Exception as e:  # TypeError, ValueError, OverflowError: any means the state is not one
         raise RNGStateError(f"{where}: expected Python random's state [version, [625 ints], gauss] ({e})") from None
     return state
 
@@ -90,7 +96,7 @@ def _python_state(value: Any, where: str) -> tuple[Any, ...]:
 def _numpy_state(value: Any, where: str) -> dict[str, Any]:
     try:
         np.random.RandomState().set_state(value)
-    except (TypeError, ValueError, KeyError, OverflowError) as e:
+    except Exception as e:  # TypeError, ValueError, KeyError, OverflowError: any means the state is not one
         raise RNGStateError(f"{where}: expected numpy's global MT19937 state ({type(e).__name__}: {e})") from None
     return value
 
@@ -117,7 +123,8 @@ def check_states(states: Any, where: str) -> dict[str, Any]:
         bit_generator(s, f"{where}.env[{path!r}]")
     return {
         "torch": _torch_state(states["torch"], f"{where}.torch"),
-        "cuda": None if cuda is None else [_torch_state(s, f"{where}.cuda[{i}]") for i, s in enumerate(cuda)],
+        # CUDA states are only checked as bytes: a CPU-only machine has no CUDA generator to try them on
+        "cuda": None if cuda is None else [_byte_tensor(s, f"{where}.cuda[{i}]") for i, s in enumerate(cuda)],
         "numpy": _numpy_state(states["numpy"], f"{where}.numpy"),
         "python": _python_state(states["python"], f"{where}.python"),
         "model": states["model"],
@@ -126,10 +133,20 @@ def check_states(states: Any, where: str) -> dict[str, Any]:
 
 
 def set_global_states(states: dict[str, Any]) -> None:
-    """Give torch, numpy and Python's ``random`` the states that :func:`check_states` returned."""
+    """Give torch, numpy and Python's ``random`` the states that :func:`check_states` returned.
+
+    CUDA's states are set where the machine has as many devices as were saved (first, since only they
+    can still fail; call this inside :func:`global_states_kept_on_error`).
+
+    :raises RNGStateError: if the CUDA states do not fit this machine's generators.
+    """
+    cuda = states["cuda"]
+    if cuda is not None and torch.cuda.is_available() and len(cuda) == torch.cuda.device_count():
+        try:
+            torch.cuda.set_rng_state_all(cuda)
+        except RuntimeError as e:
+            raise RNGStateError(f"the saved CUDA generator states do not fit this machine's ({e})") from None
     torch.set_rng_state(states["torch"])
-    if states["cuda"] is not None and torch.cuda.is_available() and len(states["cuda"]) == torch.cuda.device_count():
-        torch.cuda.set_rng_state_all(states["cuda"])
     np.random.set_state(states["numpy"])
     random.setstate(states["python"])
 

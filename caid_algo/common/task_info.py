@@ -13,8 +13,9 @@ import json
 import re
 from typing import Any
 
-#: spec kwargs that say how many copies run, not which task (``make_vec`` adds them).
-_NOT_TASK_KWARGS = ("num_envs", "vectorization_mode", "vector_kwargs", "wrappers")
+#: spec kwargs that are not context settings: how many copies run (``make_vec`` adds them), and the
+#: task name of a cmarl id (the id itself is compared).
+_NOT_TASK_KWARGS = ("num_envs", "vectorization_mode", "vector_kwargs", "wrappers", "name")
 
 
 def _json_data(value: Any) -> Any:
@@ -97,11 +98,13 @@ def task_differences(saved: Any, current: dict[str, Any]) -> tuple[list[str], li
     elif saved.get("name") is not None and current.get("name") is not None and saved["name"] != current["name"]:
         task.append(f"env name: {saved['name']!r} -> {current['name']!r}")
     settings: list[str] = []
-    for group in ("kwargs", "context"):
+    compared: set[str] = set()
+    for group in ("context", "kwargs"):  # the engine's settings first: a spec kwarg may repeat one of them
         old, new = saved.get(group), current.get(group)
         if not isinstance(old, dict) or not isinstance(new, dict):
             continue
-        for key in sorted(set(old) | set(new)):
+        for key in sorted((set(old) | set(new)) - compared):
             if old.get(key) != new.get(key):
                 settings.append(f"{key}: {old.get(key)!r} -> {new.get(key)!r}")
+        compared |= set(old) | set(new)
     return task, settings
