@@ -2,7 +2,9 @@
 
 This is the pure-numpy kernel the family shipped with before the hot paths were compiled
 (:mod:`cmarl_envs.skirmish._kernel`): B battles as ``[B, U]`` arrays, a few dozen numpy
-calls per tick, with per-episode and per-step lookups cached. ``tests/cmarl_envs/skirmish/test_kernel.py``
+calls per tick, with per-episode and per-step lookups cached, and the mechanics issue 16
+added (heals only on the living, baneling death bursts, Zerg regeneration, the agents'
+copies' health and speed, the clock as a parameter). ``tests/cmarl_envs/skirmish/test_kernel.py``
 checks that the compiled kernel agrees with it bit for bit on random battles.
 """
 
