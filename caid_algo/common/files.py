@@ -99,9 +99,16 @@ class ZipReader:
 
 def write_zip(f: IO[bytes], members: dict[str, bytes]) -> None:
     """Write ``members`` as a stored (uncompressed) zip to the open file ``f``."""
-    with zipfile.ZipFile(f, "w", zipfile.ZIP_STORED) as zf:
+    with zipfile.ZipFile(f, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
         for name, data in members.items():
-            zf.writestr(name, data)
+            write_member(zf, name, data)
+
+
+def write_member(zf: zipfile.ZipFile, name: str, data: bytes) -> None:
+    """Add one stored member with a fixed timestamp, so that the same content gives the same bytes."""
+    info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+    info.external_attr = 0o644 << 16
+    zf.writestr(info, data, zipfile.ZIP_STORED)
 
 
 def read_json(path: str, member: str, data: bytes) -> Any:

@@ -29,8 +29,11 @@ def observation_batch(observation: Any, dims: JointDims) -> tuple[dict[str, NDAr
         )
     obs = check_array("observation['obs']", observation["obs"], ndims=(2, 3), finite=True)
     single = obs.ndim == 2
-    obs = obs[None] if single else obs
-    check_shape("observation['obs']", obs[0], (n, o), "n_agents, obs_dim")
+    if single:
+        check_shape("observation['obs']", obs, (n, o), "n_agents, obs_dim")
+        obs = obs[None]
+    else:
+        check_shape("observation['obs']", obs, (max(obs.shape[0], 1), n, o), "B >= 1, n_agents, obs_dim")
     b = obs.shape[0]
     mask = observation.get("action_mask")
     if mask is None:

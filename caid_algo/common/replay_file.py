@@ -16,7 +16,7 @@ from typing import IO, Any
 import numpy as np
 
 from caid_algo.common.buffer import Episode, EpisodeReplayBuffer
-from caid_algo.common.files import ModelFileError, ZipReader, npy_bytes, read_json, read_npy
+from caid_algo.common.files import ModelFileError, ZipReader, npy_bytes, read_json, read_npy, write_member
 from caid_algo.common.rng_state import RNGStateError, bit_generator, to_json
 from caid_algo.common.runner import JointDims
 
@@ -43,10 +43,10 @@ def write_buffer(f: IO[bytes], buffer: EpisodeReplayBuffer, dims: JointDims) -> 
         "n_episodes": len(buffer), "dims": dims.__dict__, "rng": to_json(buffer.rng.bit_generator.state),
     }  # fmt: skip
     with zipfile.ZipFile(f, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
-        zf.writestr("meta.npy", npy_bytes(np.array(json.dumps(meta))))
+        write_member(zf, "meta.npy", npy_bytes(np.array(json.dumps(meta))))
         for i, episode in enumerate(buffer.episodes):
             for field, array in zip(Episode._fields, episode):
-                zf.writestr(f"ep{i}.{field}.npy", npy_bytes(array))
+                write_member(zf, f"ep{i}.{field}.npy", npy_bytes(array))
 
 
 def _check_meta(path: str, meta: Any, buffer: EpisodeReplayBuffer, dims: JointDims) -> dict[str, Any]:

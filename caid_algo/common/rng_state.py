@@ -48,7 +48,7 @@ def bit_generator(state: Any, where: str) -> np.random.BitGenerator:
     :raises RNGStateError: if the kind is not in :data:`BIT_GENERATORS` or the state does not fit it.
     """
     kind = state.get("bit_generator") if isinstance(state, dict) else None
-    if kind not in BIT_GENERATORS:
+    if not isinstance(kind, str) or kind not in BIT_GENERATORS:  # a list here would be unhashable
         raise RNGStateError(f"{where}: expected a numpy bit-generator state naming one of {sorted(BIT_GENERATORS)}")
     gen = BIT_GENERATORS[kind]()
     try:

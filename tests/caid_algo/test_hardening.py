@@ -431,15 +431,28 @@ def _mutated_json(raw: bytes, data, delete: bool) -> bytes:
     return json.dumps(doc).encode()
 
 
+def _drawn_file(saved, case: str, make, data):
+    """Count one case of ``case`` and write the file ``make`` draws; :return: its path."""
+    CASES[case] += 1
+    path = saved["folder"] / case.replace(" ", "_")
+    path.write_bytes(make(saved, data))
+    return path
+
+
+def _raw_damage(raw: bytes, kind: str, data) -> bytes:
+    """Random bytes, or ``raw`` cut short."""
+    if kind == "bytes":
+        return data.draw(st.binary(max_size=300))
+    return raw[: data.draw(st.integers(0, len(raw) - 1))]
+
+
 def _model_file(saved, data) -> bytes:
     """A damaged or hostile model file, drawn from one of several families."""
     raw, content = saved["zip"], members(saved["zip"])
     kind = data.draw(st.sampled_from(["bytes", "truncated", "flipped", "member", "json", "rng", "payload"]))
     KINDS[f"model file: {kind}"] += 1
-    if kind == "bytes":
-        return data.draw(st.binary(max_size=300))
-    if kind == "truncated":
-        return raw[: data.draw(st.integers(0, len(raw) - 1))]
+    if kind in ("bytes", "truncated"):
+        return _raw_damage(raw, kind, data)
     if kind == "flipped":
         i = data.draw(st.integers(0, len(raw) - 1))
         return raw[:i] + bytes([raw[i] ^ data.draw(st.integers(1, 255))]) + raw[i + 1 :]
@@ -462,9 +475,7 @@ def _model_file(saved, data) -> bytes:
 @settings(PROPERTY, max_examples=200)
 @given(data=st.data())
 def test_property_model_files(saved, data):
-    CASES["model files"] += 1
-    path = saved["folder"] / "drawn.zip"
-    path.write_bytes(_model_file(saved, data))
+    path = _drawn_file(saved, "model files", _model_file, data)
     with_env = data.draw(st.booleans())
     before = global_rng()
     try:
@@ -486,10 +497,8 @@ def _buffer_file(saved, data) -> bytes:
     raw, content = saved["buffer"], members(saved["buffer"])
     kind = data.draw(st.sampled_from(["bytes", "truncated", "member", "meta", "array", "payload"]))
     KINDS[f"buffer file: {kind}"] += 1
-    if kind == "bytes":
-        return data.draw(st.binary(max_size=300))
-    if kind == "truncated":
-        return raw[: data.draw(st.integers(0, len(raw) - 1))]
+    if kind in ("bytes", "truncated"):
+        return _raw_damage(raw, kind, data)
     name = data.draw(st.sampled_from(sorted(content) if kind in ("member", "payload") else sorted(content)[:-1]))
     if kind == "member":
         content.pop(name) if data.draw(st.booleans()) else content.__setitem__(name, data.draw(st.binary(max_size=64)))
@@ -518,9 +527,7 @@ def _buffer_file(saved, data) -> bytes:
 @settings(PROPERTY, max_examples=150)
 @given(data=st.data())
 def test_property_buffer_files(saved, data):
-    CASES["buffer files"] += 1
-    model, path = saved["model"], saved["folder"] / "drawn.npz"
-    path.write_bytes(_buffer_file(saved, data))
+    model, path = saved["model"], _drawn_file(saved, "buffer files", _buffer_file, data)
     buffer = model.replay_buffer
     before = ([id(e) for e in buffer.episodes], buffer.pos, buffer.rng.bit_generator.state)
     try:
