@@ -80,7 +80,7 @@ def fmt(m: tuple[float, float, float], digits: int = 2) -> str:
 
 def task_table(cells: dict[str, list[Run]], metric: str) -> list[str]:
     head = (f"| setting | seeds | return, train | return, test | {metric}, train | {metric}, test "
-            "| train minutes (mean) | commits |")  # fmt: skip
+            "| curve mean (area under the curve) | train minutes (mean) | commits |")  # fmt: skip
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for label, runs in cells.items():
         cols = [label, str(len(runs))]
@@ -88,6 +88,7 @@ def task_table(cells: dict[str, list[Run]], metric: str) -> list[str]:
             cols.append(fmt(mean_ci([r[split]["return_mean"] for r in runs])))
         for split in ("final_train", "final_test"):
             cols.append(fmt(mean_ci([r[split].get(metric, np.nan) for r in runs])))
+        cols.append(fmt(mean_ci([np.mean([p["return_mean"] for p in r["curve"]]) for r in runs])))
         cols.append(f"{np.mean([r['train_seconds'] for r in runs]) / 60:.0f}")
         cols.append(", ".join(sorted({r["commit"] for r in runs})))
         lines.append("| " + " | ".join(cols) + " |")
