@@ -29,26 +29,21 @@ result file records the commit it ran.
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing as mp
 import os
-import platform
-import shutil
 import subprocess
 import sys
-import time
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the code beside this file (a snapshot's), before any installed copy
+
+from caid_algo.experiment import RANDOM, Checkpoints, RunSpec, execute, machine, source_commit, summary  # noqa: E402
+
 RESULTS = ROOT / "benchmarks" / "results" / "study"
 CHECKPOINTS = Path(os.environ.get("CMARL_STUDY_CACHE", Path.home() / ".cache" / "cmarl" / "study"))
-EVAL_SEED, FINAL_SEED, TEST_SEED = 10_000, 10_001, 20_000
-RANDOM = "random"
 
 
 @dataclass(frozen=True)
@@ -121,180 +116,23 @@ def run_name(cell: str, seed: int) -> str:
     return f"{cell}__s{seed}"
 
 
-def source_commit() -> str:
-    """The commit of the code that runs: a snapshot's ``COMMIT`` file, else the checkout's ``HEAD`` (``+dirty``)."""
-    stamp = ROOT / "COMMIT"
-    if stamp.exists():
-        return stamp.read_text().strip()
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "caid_algo", "cmarl_envs", "benchmarks/study.py"],
-                               cwd=ROOT, capture_output=True, text=True)  # fmt: skip
-        return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
-    except OSError:
-        return "unknown"
-
-
-def make_vec(cell: Cell, distribution: str, n_envs: int = 8):
-    import gymnasium
-
-    import cmarl_envs  # noqa: F401  (registers the ids)
-
-    return gymnasium.make_vec(cell.env_id, num_envs=n_envs, context_distribution=distribution, **cell.env_kwargs)
-
-
-def write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write ``data`` atomically (beside, then rename)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
-
-
-def random_policy(env, episodes: int, seed: int) -> dict[str, float]:
-    """The mean of every scalar episode statistic of uniformly random allowed actions on ``env``."""
-    rng = np.random.default_rng(seed)
-    obs, _ = env.reset(seed=seed)
-    stats: list[dict[str, float]] = []
-    running = np.zeros(env.num_envs)
-    while len(stats) < episodes:
-        mask = obs["action_mask"]
-        obs, reward, term, trunc, infos = env.step((rng.random(mask.shape) * mask).argmax(-1))
-        running += reward
-        for b in np.flatnonzero(term | trunc):
-            ep = infos.get("episode", {})
-            row = {k: float(v[b]) for k, v in ep.items() if not k.startswith("_") and np.ndim(v[b]) == 0}
-            stats.append({**row, "return": float(running[b])})
-            running[b] = 0.0
-    return {f"{k}_mean": float(np.mean([s[k] for s in stats[:episodes]])) for k in stats[0]}
-
-
-class Checkpoints:
-    """A run's checkpoint folders ``step-N`` (model, replay buffer, progress), the newest kept."""
-
-    def __init__(self, root: Path) -> None:
-        self.root = root
-
-    def newest(self) -> Path | None:
-        done = sorted(self.root.glob("step-*"), key=lambda p: int(p.name.split("-")[1]))
-        return done[-1] if done else None
-
-    def write(self, model: Any, progress: dict[str, Any]) -> None:
-        self.root.mkdir(parents=True, exist_ok=True)
-        final = self.root / f"step-{model.num_timesteps:09d}"
-        tmp = self.root / f".tmp-{final.name}"
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir()
-        model.save(str(tmp / "model.zip"))
-        model.save_replay_buffer(str(tmp / "replay_buffer.pkl"))
-        (tmp / "progress.json").write_text(json.dumps(progress))
-        os.replace(tmp, final)  # the folder appears whole or not at all
-        for old in self.root.glob("step-*"):
-            if old != final:
-                shutil.rmtree(old, ignore_errors=True)
-
-
-def train_run(cell_name: str, seed: int, cfg: dict[str, Any]) -> dict[str, Any]:
-    """Train (or resume) one run and return its result record."""
-    import torch
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    import caid_algo
-
+def run_spec(cell_name: str, seed: int, cfg: dict[str, Any]) -> RunSpec:
+    """The library's spec of one run of the study: the cell's settings, eight envs, the study's evaluation cadence."""
     cell = CELLS[cell_name]
-    name = run_name(cell_name, seed)
-    torch.set_num_threads(1)
-    ckpts = Checkpoints(Path(cfg["checkpoints"]) / name)
-    algo_cls = getattr(caid_algo, cell.algo)
-    newest = ckpts.newest()
-    progress: dict[str, Any] = {"curve": [], "train_seconds": 0.0, "resumes": 0, "next_eval": 0}
-    model = None
-    if newest is not None:
-        try:
-            progress = json.loads((newest / "progress.json").read_text())
-            model = algo_cls.load(str(newest / "model.zip"), env=make_vec(cell, "train"))
-            model.load_replay_buffer(str(newest / "replay_buffer.pkl"))
-        except (OSError, ValueError, KeyError) as err:  # e.g. a checkpoint of an older model-file format
-            print(f"{name}: cannot resume from {newest} ({err}); deleting it and starting over", flush=True)
-            shutil.rmtree(newest)
-            progress, model = {"curve": [], "train_seconds": 0.0, "resumes": 0, "next_eval": 0}, None
-    if model is not None:
-        progress["resumes"] += 1
-        # the env resets restart from a seed: a new one, so that the resumed run does not replay its first contexts
-        model.seed = seed + 1_000_003 * progress["resumes"]
-        print(f"{name}: resuming at {model.num_timesteps:,} steps from {newest}", flush=True)
-    if model is None:
-        model = algo_cls(make_vec(cell, "train"), seed=seed, **cell.algo_kwargs)
-    eval_env = make_vec(cell, "train")
-    segment_start = time.perf_counter()
-    seconds_before = progress["train_seconds"]
-
-    def evaluate(n: int, env: Any, eval_seed: int) -> dict[str, float]:
-        return model.evaluate(n, env=env, seed=eval_seed)
-
-    class Study(BaseCallback):
-        def __init__(self) -> None:
-            super().__init__()
-            self.next_ckpt = (model.num_timesteps // cfg["checkpoint_every"] + 1) * cfg["checkpoint_every"]
-
-        def _on_step(self) -> bool:
-            steps = self.num_timesteps
-            if steps >= progress["next_eval"]:
-                progress["next_eval"] += cfg["eval_every"]
-                progress["curve"].append({"steps": steps, **evaluate(cfg["eval_episodes"], eval_env, EVAL_SEED)})
-            if steps >= self.next_ckpt:
-                self.next_ckpt += cfg["checkpoint_every"]
-                progress["train_seconds"] = seconds_before + time.perf_counter() - segment_start
-                ckpts.write(model, progress)
-            return True
-
-    budget = cfg["budget"] or cell.steps
-    model.learn(budget - model.num_timesteps, callback=Study(), reset_num_timesteps=False)
-    train_seconds = seconds_before + time.perf_counter() - segment_start
-    progress["curve"].append({"steps": model.num_timesteps, **evaluate(cfg["eval_episodes"], eval_env, EVAL_SEED)})
-    final_train = evaluate(cfg["final_episodes"], eval_env, FINAL_SEED)
-    test_env = make_vec(cell, "test")
-    final_test = evaluate(cfg["final_episodes"], test_env, TEST_SEED)
-    model.save(str(ckpts.root / "final.zip"))
-    for env in (eval_env, test_env, model.get_env()):
-        env.close()
-    return {
-        "steps": model.num_timesteps, "train_seconds": train_seconds, "resumes": progress["resumes"],
-        "curve": progress["curve"], "final_train": final_train, "final_test": final_test,
-        "torch": torch.__version__, "hparams": model.hparams,
-    }  # fmt: skip
-
-
-def random_run(cell_name: str, seed: int, cfg: dict[str, Any]) -> dict[str, Any]:
-    cell = CELLS[cell_name]
-    envs = make_vec(cell, "train"), make_vec(cell, "test")
-    final_train = random_policy(envs[0], cfg["final_episodes"], FINAL_SEED + seed)
-    final_test = random_policy(envs[1], cfg["final_episodes"], TEST_SEED + seed)
-    for env in envs:
-        env.close()
-    return {"steps": 0, "train_seconds": 0.0, "resumes": 0, "curve": [{"steps": 0, **final_train}],
-            "final_train": final_train, "final_test": final_test, "torch": "", "hparams": {}}  # fmt: skip
+    return RunSpec(
+        cell.algo, cell.env_id, seed, cfg["budget"] or cell.steps, env_kwargs=cell.env_kwargs,
+        algo_kwargs=cell.algo_kwargs, n_envs=8, eval_every=cfg["eval_every"], eval_episodes=cfg["eval_episodes"],
+        final_episodes=cfg["final_episodes"], checkpoint_every=cfg["checkpoint_every"], cell=cell_name,
+        task=cell.task, label=cell.label, metric=cell.metric, group=cell.group,
+    )  # fmt: skip
 
 
 def worker(job: tuple[str, int, dict[str, Any]]) -> str:
-    """One run in its own process: train or resume it, then write its result file."""
+    """One run in its own process: train or resume it, then write its result file (``caid_algo.experiment``)."""
     cell_name, seed, cfg = job
-    cell = CELLS[cell_name]
-    fn = random_run if cell.algo == RANDOM else train_run
-    result = fn(cell_name, seed, cfg)
-    record = {
-        "run": run_name(cell_name, seed), "cell": cell_name, "task": cell.task, "label": cell.label,
-        "algo": cell.algo, "seed": seed, "budget": cfg["budget"] or cell.steps, "env_id": cell.env_id,
-        "env_kwargs": cell.env_kwargs, "algo_kwargs": cell.algo_kwargs, "metric": cell.metric,
-        "group": cell.group, "commit": cfg["commit"], "machine": cfg["machine"],
-        "eval": {k: cfg[k] for k in ("eval_every", "eval_episodes", "final_episodes")},
-        "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"), **result,
-    }  # fmt: skip
-    out = Path(cfg["results"]) / f"{record['run']}.json"
-    write_json(out, record)
-    score = result["final_train"].get(cell.metric, float("nan"))
-    return (f"{out.name}: return {result['final_train']['return_mean']:.2f} (train) "
-            f"{result['final_test']['return_mean']:.2f} (test), {cell.metric} {score:.3f}, "
-            f"{result['train_seconds'] / 60:.1f} min")  # fmt: skip
+    record = execute(run_spec(cell_name, seed, cfg), cfg["results"], cfg["checkpoints"], commit=cfg["commit"],
+                     machine_name=cfg["machine"], torch_threads=1)  # fmt: skip
+    return f"{record['run']}.json: " + summary(record).split(": ", 1)[1]
 
 
 def snapshot_and_reexec(argv: list[str]) -> None:
@@ -368,8 +206,8 @@ def main() -> None:
         snapshot_and_reexec(sys.argv[1:])
     args.results.mkdir(parents=True, exist_ok=True)
     cfg = {k: getattr(args, k) for k in ("eval_every", "eval_episodes", "final_episodes", "checkpoint_every", "budget")}
-    cfg.update(results=str(args.results), checkpoints=str(args.checkpoints), commit=source_commit(),
-               machine=f"{platform.machine()}, {os.cpu_count()} cores")  # fmt: skip
+    cfg.update(results=str(args.results), checkpoints=str(args.checkpoints), commit=source_commit(ROOT),
+               machine=machine())  # fmt: skip
     names = selected(args)
     # seed-major order: every cell gets its first seed before any gets its second
     jobs = [(n, s, cfg) for s in args.seeds for n in names
