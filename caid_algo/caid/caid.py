@@ -55,7 +55,7 @@ class CAID(ValueDecomposition):
         mixer: str = "qmix",
         identities: str = "sampled",
         contextual_state: bool = True,
-        regulator_init: str = "default",
+        regulator_init: str = "unit",
         target_identities: str = "sampled",
         **kwargs: Any,
     ) -> None:

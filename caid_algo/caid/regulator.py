@@ -24,7 +24,7 @@ class ActionRegulator(nn.Module):
 
     INITS = ("unit", "default")
 
-    def __init__(self, n_agents: int, init: str = "default") -> None:
+    def __init__(self, n_agents: int, init: str = "unit") -> None:
         super().__init__()
         if init not in self.INITS:
             raise ValueError(f"regulator init must be one of {list(self.INITS)}, got {init!r}")
