@@ -45,20 +45,31 @@ def spec_of(config: dict[str, Any]) -> RunSpec:
 
 
 class TuneHooks(RunHooks):
-    """Reports a run's curve points and checkpoints to Ray Tune."""
+    """Reports a run's curve points and checkpoints to Ray Tune.
 
-    def __init__(self, last: dict[str, Any] | None = None) -> None:
+    What happens at the budget is reported once, with the record: a scheduler whose ``max_t`` is
+    the budget (ASHA) stops a trial at its first result there, which must then carry the record.
+
+    :param budget: the run's budget in env steps.
+    :param last: the latest curve point so far (a resumed trial's).
+    """
+
+    def __init__(self, budget: int, last: dict[str, Any] | None = None) -> None:
+        self.budget = budget
         self.last: dict[str, Any] = dict(last or {})  # every result repeats the latest curve point (ASHA needs one)
 
     def on_evaluation(self, steps: int, metrics: dict[str, float]) -> None:
         from ray import tune
 
         self.last = {**metrics, "steps": steps}
-        tune.report(self.last)
+        if steps < self.budget:
+            tune.report(self.last)
 
     def on_checkpoint(self, folder: Path, steps: int) -> None:
         from ray import tune
 
+        if steps >= self.budget:
+            return
         tune.report({**self.last, "steps": steps}, checkpoint=tune.Checkpoint.from_directory(str(folder)))
 
     def on_finished(self, folder: Path, record: dict[str, Any]) -> None:
@@ -99,7 +110,8 @@ def trial(config: dict[str, Any]) -> None:
             if (Path(folder) / FINAL_MODEL).exists():  # where on_finished looks for it
                 shutil.copy2(Path(folder) / FINAL_MODEL, ckpts.root / FINAL_MODEL)
     try:
-        execute(spec, None, root, commit=config.get("commit"), machine_name=machine(), hooks=TuneHooks(last),
+        hooks = TuneHooks(spec.budget, last)
+        execute(spec, None, root, commit=config.get("commit"), machine_name=machine(), hooks=hooks,
                 torch_threads=config.get("torch_threads", 1))  # fmt: skip
     finally:
         shutil.rmtree(root, ignore_errors=True)
