@@ -16,6 +16,10 @@ mid-episode save always does). A finished run writes ``benchmarks/results/study/
 training wall time) and its final model beside its checkpoints; runs with a result file are
 skipped.
 
+The run itself (training, checkpoints, resume, evaluations, the record) is
+``caid_algo.experiment``, the same code as ``python -m caid_algo.train`` and every
+``python -m caid_algo.sweep`` trial; this file holds the study's cells and its process pool.
+
 ``--snapshot`` runs the code of the checkout's ``HEAD`` from a copy under the checkpoint
 root, so that edits made to the work tree while the study runs do not leak into it; each
 result file records the commit it ran.
