@@ -57,7 +57,13 @@ def test_module_qualified_ids_work_in_a_fresh_interpreter():
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd="/", timeout=120)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "ok"
+    # nothing of ours on stdout; libsumo itself prints a notice when the installed pyarrow (e.g. Ray's) is
+    # not the libarrow it was built against
+    lines = [ln for ln in out.stdout.splitlines() if not ln.startswith(LIBSUMO_PYARROW_NOTICE)]
+    assert lines == ["ok"], out.stdout
+
+
+LIBSUMO_PYARROW_NOTICE = ("Warning! pyarrow is installed with version", " Try to uninstall pyarrow")
 
 
 def test_docs_list_every_physics_context_feature():
