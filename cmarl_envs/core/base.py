@@ -45,6 +45,8 @@ class CMARLParallelEnv(ParallelEnv):
     :param max_cycles: time limit in steps (the task's default when ``None``).
     :param action_mask_in_obs: observations are ``Dict(observation, action_mask)``.
     :param render_mode: ``None`` or ``"rgb_array"``.
+    :param render_context: frames get a caption strip below them with the episode's context
+        values (what changed between episodes); default ``False``.
     :param task_kwargs: the task's own arguments.
     """
 
@@ -63,10 +65,13 @@ class CMARLParallelEnv(ParallelEnv):
         max_cycles: int | None = None,
         action_mask_in_obs: bool = False,
         render_mode: str | None = None,
+        render_context: bool = False,
         **task_kwargs: Any,
     ) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r}: expected None or 'rgb_array'")
+        if not isinstance(render_context, (bool, np.bool_)):
+            raise ValueError(f"render_context={render_context!r}: expected True or False")
         task = self.task_class(num_envs=1, **task_kwargs)
         if action_mask_in_obs and task.continuous_shape is not None:
             raise ValueError("action_mask_in_obs=True needs discrete actions: continuous actions have no mask")
@@ -82,6 +87,7 @@ class CMARLParallelEnv(ParallelEnv):
         )
         self.task = task
         self.render_mode = render_mode
+        self.render_context = bool(render_context)
         self.action_mask_in_obs = action_mask_in_obs
         self.possible_agents = list(self.engine.agent_names)
         self.agents: list[str] = []
@@ -222,11 +228,17 @@ class CMARLParallelEnv(ParallelEnv):
         return self.engine.episode_info(0)
 
     def render(self) -> NDArray[np.uint8] | None:
-        """An ``HxWx3`` uint8 frame when ``render_mode="rgb_array"``."""
+        """An ``HxWx3`` uint8 frame when ``render_mode="rgb_array"`` (captioned with the context
+        when ``render_context=True``)."""
         if self.render_mode is None:
             return None
         self._require_reset()
-        return self.task.render(0, self.engine.entity_labels(0))
+        frame = self.task.render(0, self.engine.entity_labels(0))
+        if self.render_context:
+            from cmarl_envs.core.render import add_caption, context_lines
+
+            frame = add_caption(frame, context_lines(self.engine.contexts[0], frame.shape[1]), size=12)
+        return frame
 
     def close(self) -> None:
         """Release the simulator."""

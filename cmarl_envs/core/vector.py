@@ -67,6 +67,7 @@ class BatchedJointVectorEnv(VectorEnv):
         )
         engine_kwargs = {k: kwargs.pop(k) for k in engine_keys if k in kwargs}
         kwargs.pop("action_mask_in_obs", None)  # the joint view always carries masks
+        self.render_context = bool(kwargs.pop("render_context", False))
         task = task_class(num_envs=num_envs, **kwargs)
         self.engine = ContextualBatch(task, **engine_kwargs)
         self.task, self.num_envs, self.render_mode = task, num_envs, render_mode
@@ -173,10 +174,16 @@ class BatchedJointVectorEnv(VectorEnv):
         return out
 
     def render(self) -> tuple[NDArray[np.uint8], ...] | None:
-        """One frame per env when ``render_mode="rgb_array"``."""
+        """One frame per env when ``render_mode="rgb_array"`` (captioned when ``render_context=True``)."""
         if self.render_mode is None:
             return None
-        return tuple(self.task.render(b, self.engine.entity_labels(b)) for b in range(self.num_envs))
+        frames = [self.task.render(b, self.engine.entity_labels(b)) for b in range(self.num_envs)]
+        if self.render_context:
+            from cmarl_envs.core.render import add_caption, context_lines
+
+            contexts = self.engine.contexts
+            frames = [add_caption(f, context_lines(contexts[b], f.shape[1]), size=12) for b, f in enumerate(frames)]
+        return tuple(frames)
 
     def close_extras(self, **kwargs: Any) -> None:
         """Release the simulator."""

@@ -281,8 +281,8 @@ class PassageTask(PhysicsTask):
     def render(self, b: int, labels: list[str]) -> NDArray[np.uint8]:
         from cmarl_envs.physics._draw import draw_world
 
-        goals = [(g, AGENT_RADIUS) for g in self.goal[b]]
-        return draw_world(self.world, b, N_AGENTS, labels, extent=1.1, goals=goals)
+        goals = [(g, AGENT_RADIUS) for g in self.goal[b]]  # entity j's goal, labelled with j's agent
+        return draw_world(self.world, b, N_AGENTS, labels, extent=1.1, goals=goals, goal_labels=labels)
 
 
 class PassageEnv(CMARLParallelEnv):

@@ -214,7 +214,9 @@ class WheelTask(PhysicsTask):
     def render(self, b: int, labels: list[str]) -> NDArray[np.uint8]:
         from cmarl_envs.physics._draw import draw_world
 
-        return draw_world(self.world, b, self.n_agents, labels, extent=1.4)
+        speed = abs(float(self.world.angvel[b, self.LINE]))
+        note = f"target |omega| {float(self.desired_velocity[b]):.2f} rad/s, now {speed:.2f}"
+        return draw_world(self.world, b, self.n_agents, labels, extent=1.4, notes=[note])
 
 
 class WheelEnv(CMARLParallelEnv):

@@ -202,6 +202,7 @@ class SkirmishTask(BatchedTask):
         self._orders = tuple(np.zeros((num_envs, n + m), np.int64) for _ in range(3))
         self._views: tuple[Any, ...] | None = None
         self._all_rows = np.arange(num_envs, dtype=np.int64)
+        self._drawer: Any = None  # the frame drawer, made by the first render()
 
     # ------------------------------------------------------------------ context
     def sample_context(self, rng: np.random.Generator, distribution: str, partial: dict[str, Any]) -> dict[str, Any]:
@@ -355,9 +356,15 @@ class SkirmishTask(BatchedTask):
         return ai.focus_fire_actions(self.battle, self.n_allies, self.action_mask())
 
     def render(self, b: int, labels: list[str]) -> NDArray[np.uint8]:
-        from cmarl_envs.skirmish.draw import draw_battle
+        """Battle ``b`` with the last step's attacks, heals and splashes (:mod:`cmarl_envs.skirmish.draw`)."""
+        from cmarl_envs.skirmish.draw import BattleDrawer
 
-        return draw_battle(self.battle, b, self.n_allies, labels)
+        if self._drawer is None:  # made at the first frame: nothing of it exists without rendering
+            self._drawer = BattleDrawer(self.n_allies, self.scenario.name)
+        kind, _, target = self._orders
+        return self._drawer.draw(
+            self.battle, b, labels, step=int(self.t[b]), kind=kind[b], target=target[b], step_seconds=self.step_seconds
+        )
 
 
 class SkirmishEnv(CMARLParallelEnv):

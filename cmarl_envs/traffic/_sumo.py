@@ -178,6 +178,21 @@ class Simulation:
             self._watched = set(ids)
         return vehicle.getAllSubscriptionResults()
 
+    def vehicle_places(self) -> tuple[list[str], NDArray[np.float64], NDArray[np.float64]]:
+        """``(lanes, positions, speeds)`` of every running vehicle: its lane, metres from the
+        lane's start, and m/s (for drawing; a query per vehicle, made only by ``render``)."""
+        vehicle = self.api.vehicle
+        ids = vehicle.getIDList()
+        lanes = [vehicle.getLaneID(v) for v in ids]
+        where = np.fromiter((vehicle.getLanePosition(v) for v in ids), float, len(ids))
+        speed = np.fromiter((vehicle.getSpeed(v) for v in ids), float, len(ids))
+        return lanes, where, speed
+
+    def signal_states(self, tls_ids: Sequence[str]) -> list[str]:
+        """The link states (``G``, ``g``, ``y``, ``r``, ...) that signals ``tls_ids`` show now."""
+        get = self.api.trafficlight.getRedYellowGreenState
+        return [get(tls) for tls in tls_ids]
+
     def error_output(self) -> str:
         """What the simulator printed about its last error, if it is not in the exception."""
         return ""

@@ -131,7 +131,6 @@ from cmarl_envs.traffic.networks import Network, grid_network, read_network
 
 #: metres of lane one stopped vehicle takes: SUMO's default length 5 m plus min gap 2.5 m.
 VEHICLE_SPACE = 7.5
-PHASE_COLORS = [(40, 160, 60), (40, 90, 200), (200, 120, 30), (150, 50, 160)]
 REWARDS = ("queue", "wait", "pressure")
 #: SUMO's default ``--seed``.
 SUMO_DEFAULT_SEED = 23423
@@ -287,6 +286,7 @@ class TrafficGridTask(BatchedTask):
         self.arrivals: Arrivals | None = None
         self.seed = SUMO_DEFAULT_SEED
         self.horizon_steps = self.default_max_cycles
+        self._drawer: Any = None  # the frame drawer, made by the first render()
         self._reset_signals()
 
     @staticmethod
@@ -375,6 +375,7 @@ class TrafficGridTask(BatchedTask):
     def _reset_signals(self) -> None:
         n, L = self.n_agents, self.n_lanes_max
         self.green = np.zeros(n, np.int64)
+        self.previous_green = self.green
         self.green_elapsed = np.full(n, self.min_green)  # free to switch at the start
         self.time = self.begin_time
         self.loaded = False
@@ -477,6 +478,7 @@ class TrafficGridTask(BatchedTask):
             sim.set_states(ids, [self.signals[i].greens[a[i]] for i in switch])
         sim.run_until(t1)
         changed = a != self.green
+        self.previous_green = self.green  # what render() shows as cleared through yellow
         self.green_elapsed = np.where(changed, self.delta_time - self.yellow_time, self.green_elapsed + self.delta_time)
         self.green = a
         self.time = t1
@@ -610,26 +612,38 @@ class TrafficGridTask(BatchedTask):
 
     # ---------------------------------------------------------------- rendering
     def render(self, b: int, labels: list[str]) -> NDArray[np.uint8]:
-        from cmarl_envs.core.render import Canvas
+        """Lanes by queue, vehicles, each approach's signal state, a caption (:mod:`cmarl_envs.traffic.draw`)."""
+        from cmarl_envs.traffic.draw import TrafficDrawer, caption_lines
 
-        pts = np.array([p for _, a, z in self.network.edges for p in (a, z)])
-        lo, hi = pts.min(0), pts.max(0)
-        canvas = Canvas(extent=float((hi - lo).max()) / 2 * 1.05, center=tuple((lo + hi) / 2))
-        starts = {e: a for e, a, _ in self.network.edges}
-        for _, a, z in self.network.edges:
-            canvas.segment(a, z, 8.0, (170, 170, 170))
-        for i, s in enumerate(self.signals):
-            for j, lane in enumerate(s.lanes):
-                q = self.queue[i, j]
-                if q <= 0:
-                    continue
-                start = starts[lane.rsplit("_", 1)[0]]
-                end = np.asarray(s.xy)
-                tail = end + (np.asarray(start) - end) * q
-                canvas.segment(end, tail, 6.0, (210, 40, 40))
-            color = PHASE_COLORS[int(self.green[i]) % len(PHASE_COLORS)]
-            canvas.circle(s.xy, 14.0, color, outline=(0, 0, 0), label=labels[i])
-        return canvas.frame()
+        if self._drawer is None:  # made at the first frame: nothing of it exists without rendering
+            self._drawer = TrafficDrawer(self.network)
+        if self.loaded:
+            try:
+                states = self.sim.signal_states(self.tls_ids)
+                vehicles = self.sim.vehicle_places()
+            except _sumo.SUMO_ERRORS as e:
+                self._fail("reading the state to render", e)
+        else:  # before the first step: what _load will set, an empty network
+            states = [s.greens[0] for s in self.signals]
+            vehicles = ([], np.zeros(0), np.zeros(0))
+        stepped = self.time > self.begin_time
+        yellow = [
+            self._yellow(i, self.previous_green[i], self.green[i])
+            if stepped and self.previous_green[i] != self.green[i]
+            else None
+            for i in range(self.n_agents)
+        ]
+        queue = dict(zip(self.tracked_lanes, np.minimum(self.halting / self.capacity, 1.0).tolist()))
+        step = (self.time - self.begin_time) // self.delta_time
+        schedule = self.schedule(self.context) if self.context else None
+        phase = None if schedule is None else [p["name"] for p in schedule if step >= p["start"]][-1]
+        name = f"traffic_grid{self.rows}x{self.cols}" if self.rows is not None else "traffic_net"
+        n_in = len(self.all_lanes)
+        caption = caption_lines(
+            name, self.time, step, self.horizon_steps, phase, len(vehicles[0]), int(self.halting[:n_in].sum()),
+            self._drawer.map_size[0],
+        )  # fmt: skip
+        return self._drawer.draw(queue, states, yellow, vehicles, labels, caption)
 
     def close(self) -> None:
         if self.sim is not None:
