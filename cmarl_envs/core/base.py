@@ -15,6 +15,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
+from cmarl_envs.core.checks import check_bool, check_optional_mapping, is_integer, shown
 from cmarl_envs.core.context import ContextFeature, Selector, context_space
 from cmarl_envs.core.engine import ContextualBatch
 from cmarl_envs.core.task import BatchedTask
@@ -72,6 +73,7 @@ class CMARLParallelEnv(ParallelEnv):
             raise ValueError(f"render_mode={render_mode!r}: expected None or 'rgb_array'")
         if not isinstance(render_context, (bool, np.bool_)):
             raise ValueError(f"render_context={render_context!r}: expected True or False")
+        action_mask_in_obs = check_bool("action_mask_in_obs", action_mask_in_obs)
         task = self.task_class(num_envs=1, **task_kwargs)
         if action_mask_in_obs and task.continuous_shape is not None:
             raise ValueError("action_mask_in_obs=True needs discrete actions: continuous actions have no mask")
@@ -106,6 +108,7 @@ class CMARLParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, shape=(task.state_dim,), dtype=np.float32)
         self.context_space = context_space(task.features)
         self._started = False
+        self._closed = False
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> spaces.Space:
@@ -141,8 +144,14 @@ class CMARLParallelEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
-        """Start an episode; ``options={"context": {...}}`` pins features for it only."""
-        pinned = (options or {}).get("context")
+        """Start an episode; ``options={"context": {...}}`` pins features for it only.
+
+        :raises TypeError: for a seed that is not an integer (``1.9``, ``"1"``, ``True``) or
+            ``options`` / ``options["context"]`` that are not dicts.
+        :raises RuntimeError: after :meth:`close`.
+        """
+        self._require_open()
+        pinned = (check_optional_mapping("options", options) or {}).get("context")
         self.engine.reset([0], seeds=[seed], pinned=[pinned])
         self._started = True
         self.agents = list(self.possible_agents)
@@ -152,6 +161,7 @@ class CMARLParallelEnv(ParallelEnv):
         self, actions: Mapping[str, Any]
     ) -> tuple[dict[str, Any], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]:
         """Advance one step with an action for every live agent."""
+        self._require_open()
         self._require_reset()
         if not self.agents:
             raise RuntimeError("step() called after the episode ended: call reset() first")
@@ -179,17 +189,22 @@ class CMARLParallelEnv(ParallelEnv):
         if task.continuous_shape is not None:
             out = np.zeros((1, self.n_agents, *task.continuous_shape), np.float32)
             for name, a in actions.items():
-                arr = np.asarray(a, dtype=np.float32)
+                arr = np.asarray(a)
+                if arr.dtype.kind not in "iuf":  # strings, complex numbers, bools, objects: never converted
+                    box = f"Box(-1, 1, {task.continuous_shape})"
+                    raise ValueError(f"{name}: action {shown(a)} is not an array of real numbers in {box}")
                 if arr.shape != task.continuous_shape:
                     raise ValueError(f"{name}: action {a!r} has shape {arr.shape}, expected {task.continuous_shape}")
                 out[0, self._index[name]] = arr
             return out
         out = np.zeros((1, self.n_agents), np.int64)
         for name, a in actions.items():
-            arr = np.asarray(a)
-            if arr.ndim != 0 or not np.issubdtype(arr.dtype, np.integer):
-                raise ValueError(f"{name}: action {a!r} is not an integer in Discrete({self.n_actions})")
-            out[0, self._index[name]] = int(arr)
+            v = a[()] if isinstance(a, np.ndarray) and a.ndim == 0 else a
+            if not is_integer(v):
+                raise ValueError(f"{name}: action {shown(a)} is not an integer in Discrete({self.n_actions})")
+            if not 0 <= v < self.n_actions:  # before the int64 array: 2**63 would overflow it
+                raise ValueError(f"{name}: action {int(v)} is outside Discrete({self.n_actions})")
+            out[0, self._index[name]] = v
         return out
 
     def _observations(self) -> dict[str, Any]:
@@ -241,7 +256,8 @@ class CMARLParallelEnv(ParallelEnv):
         return frame
 
     def close(self) -> None:
-        """Release the simulator."""
+        """Release the simulator; ``reset`` and ``step`` raise afterwards (closing twice is fine)."""
+        self._closed = True
         self.task.close()
 
     # ------------------------------------------------------------------ checks
@@ -249,6 +265,10 @@ class CMARLParallelEnv(ParallelEnv):
         if agent not in self._index:
             raise ValueError(f"unknown agent {agent!r}: this env's agents are {self.possible_agents}")
         return agent
+
+    def _require_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("this env is closed: build a new one (close() released its simulator)")
 
     def _require_reset(self) -> None:
         if not self._started:

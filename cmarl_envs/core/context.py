@@ -17,6 +17,8 @@ from typing import Any, Literal
 import numpy as np
 from gymnasium import spaces
 
+from cmarl_envs.core.checks import check_choice, check_optional_mapping, is_real, shown
+
 Distribution = Literal["train", "test"]
 DISTRIBUTIONS: tuple[str, ...] = ("train", "test")
 SELECTORS: tuple[str, ...] = ("round_robin", "random", "static")
@@ -106,21 +108,37 @@ class ContextFeature:
 
     # ---------------------------------------------------------------- validation
     def validate(self, value: Any) -> float | list[float]:
-        """Check a user-given value and return it in canonical (JSON) form."""
+        """Check a user-given value and return it in canonical (JSON) form.
+
+        A scalar feature takes a real number (a 0-d numeric array too); a per-entity feature a
+        flat list, tuple or 1-D array of ``size`` of them. Strings, bools, complex numbers and
+        nested lists are refused, never converted or flattened.
+        """
         if self.size is None:
+            if isinstance(value, np.ndarray) and value.ndim == 0:
+                value = value[()]
             if isinstance(value, (list, tuple, np.ndarray)):
-                raise ValueError(f"context feature {self.name!r} is a scalar, got {value!r}")
+                raise ValueError(f"context feature {self.name!r} is a scalar, got {shown(value)}")
             return self._check_scalar(value)
-        arr = list(np.asarray(value, dtype=float).reshape(-1)) if np.ndim(value) else None
-        if arr is None or len(arr) != self.size:
-            raise ValueError(f"context feature {self.name!r} takes {self.size} values (one per entity), got {value!r}")
-        return [self._check_scalar(v) for v in arr]
+        if isinstance(value, np.ndarray) and value.ndim == 1:
+            entries = list(value)
+        elif isinstance(value, (list, tuple)):
+            entries = list(value)
+        else:
+            entries = None
+        if entries is None or len(entries) != self.size:
+            raise ValueError(
+                f"context feature {self.name!r} takes a flat list of {self.size} values (one per entity), "
+                f"got {shown(value)}"
+            )
+        return [self._check_scalar(v) for v in entries]
 
     def _check_scalar(self, value: Any) -> float:
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"context feature {self.name!r} must be a number, got {value!r}") from None
+        if isinstance(value, np.ndarray) and value.ndim == 0:
+            value = value[()]
+        if not is_real(value):
+            raise ValueError(f"context feature {self.name!r} must be a number, got {shown(value)}")
+        v = float(value)
         if not np.isfinite(v) or not self.low <= v <= self.high:
             raise ValueError(
                 f"context feature {self.name!r} = {value!r} is out of range: "
@@ -181,15 +199,15 @@ class ContextSampler:
         context_selector: Selector = "round_robin",
         joint_sampler: Callable[[np.random.Generator, str, dict[str, Any]], dict[str, Any] | None] | None = None,
     ) -> None:
-        if distribution not in DISTRIBUTIONS:
-            raise ValueError(f"context_distribution={distribution!r}: expected one of {DISTRIBUTIONS}")
-        if isinstance(context_selector, str) and context_selector not in SELECTORS:
-            raise ValueError(f"context_selector={context_selector!r}: expected one of {SELECTORS} or a callable")
+        check_choice("context_distribution", distribution, DISTRIBUTIONS)
+        named = isinstance(context_selector, str) and context_selector in SELECTORS
+        if not named and not callable(context_selector):
+            raise ValueError(f"context_selector={shown(context_selector)}: expected one of {SELECTORS} or a callable")
         self.features = {f.name: f for f in features}
         self.distribution = distribution
         self.selector = context_selector
         self.contexts: dict[Any, dict[str, Any]] = {}
-        if contexts is not None:
+        if check_optional_mapping("contexts", contexts) is not None:
             if len(contexts) == 0:
                 raise ValueError("contexts={} is empty: give at least one context or None")
             self.contexts = {cid: self.validate(c) for cid, c in contexts.items()}
@@ -199,7 +217,8 @@ class ContextSampler:
     def validate(self, partial: Mapping[str, Any]) -> dict[str, Any]:
         """Check a partial context: known names, values in range."""
         if not isinstance(partial, Mapping):
-            raise ValueError(f"a context must be a dict of feature values, got {partial!r}")
+            kind = type(partial).__name__
+            raise TypeError(f"a context must be a dict of feature values, got {shown(partial)} ({kind})")
         out = {}
         for name, value in partial.items():
             if name not in self.features:

@@ -14,6 +14,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
+from cmarl_envs.core.checks import check_bool, check_optional_int, check_optional_mapping, check_seed, shown
 from cmarl_envs.core.context import ContextSampler, Selector
 from cmarl_envs.core.task import BatchedTask
 
@@ -55,19 +56,27 @@ class ContextualBatch:
             ContextSampler(task.features, context_distribution, contexts, context_selector, joint) for _ in range(B)
         ]
         self.context_distribution = context_distribution
-        self.permute_agents = bool(permute_agents)
-        self.max_cycles = task.default_max_cycles if max_cycles is None else int(max_cycles)
+        self.permute_agents = check_bool("permute_agents", permute_agents)
+        check_bool("hide_context", hide_context)
+        max_cycles = check_optional_int("max_cycles", max_cycles)
+        self.max_cycles = task.default_max_cycles if max_cycles is None else max_cycles
         if self.max_cycles < 1:
             raise ValueError(f"max_cycles={max_cycles}: expected a positive number of steps")
-        shown = (
+        if isinstance(obs_context_features, str) or not (
+            obs_context_features is None or isinstance(obs_context_features, Sequence)
+        ):
+            raise TypeError(
+                f"obs_context_features must be None or a list of feature names, got {shown(obs_context_features)}"
+            )
+        shown_names = (
             obs_context_features if obs_context_features is not None else ([] if hide_context else list(self.features))
         )
-        for name in shown:
-            if name not in self.features:
+        for name in shown_names:
+            if not isinstance(name, str) or name not in self.features:
                 raise ValueError(
                     f"obs_context_features: unknown feature {name!r}; this task has {sorted(self.features)}"
                 )
-        self.shown_features = list(shown)
+        self.shown_features = list(shown_names)
         self.obs_dim = task.obs_dim + sum(self.features[f].obs_size for f in self.shown_features)
 
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(B)]
@@ -96,13 +105,26 @@ class ContextualBatch:
         seeds: Sequence[int | None] | None = None,
         pinned: Sequence[Mapping[str, Any] | None] | None = None,
     ) -> None:
-        """Start new episodes in ``env_ids``, reseeding those given a seed."""
+        """Start new episodes in ``env_ids``, reseeding those given a seed.
+
+        Every argument is checked before any episode changes: a bad seed or pinned context
+        leaves the running episodes as they were.
+        """
         env_ids = np.asarray(env_ids, dtype=np.int64)
+        seeds = [None] * len(env_ids) if seeds is None else [check_seed("seed", s) for s in seeds]
+        pinned = [None] * len(env_ids) if pinned is None else list(pinned)
+        for p in pinned:
+            check_optional_mapping("options['context']", p)
+        for b, p in zip(env_ids, pinned):  # validate pinned contexts before touching any state
+            if p is not None:
+                self.samplers[b].validate({k: v for k, v in p.items() if k != "agent_to_entity"})
+                if "agent_to_entity" in p:
+                    self._check_permutation(p["agent_to_entity"])
         new_contexts = []
         for k, b in enumerate(env_ids):
-            if seeds is not None and seeds[k] is not None:
-                self.rngs[b] = seeding.np_random(int(seeds[k]))[0]
-            new_contexts.append(self._draw_context(int(b), None if pinned is None else pinned[k]))
+            if seeds[k] is not None:
+                self.rngs[b] = seeding.np_random(seeds[k])[0]
+            new_contexts.append(self._draw_context(int(b), pinned[k]))
         self.task.reset_envs(env_ids, new_contexts)
         self._entity_obs = None
         self.steps[env_ids] = 0
@@ -134,8 +156,12 @@ class ContextualBatch:
         return values
 
     def _check_permutation(self, perm: Any) -> NDArray[np.int64]:
-        arr = np.asarray(perm)
-        if arr.shape != (self.n_agents,) or sorted(arr.tolist()) != list(range(self.n_agents)):
+        arr = np.asarray(perm) if isinstance(perm, (list, tuple, np.ndarray)) else np.zeros(0, object)
+        if (
+            arr.shape != (self.n_agents,)
+            or arr.dtype.kind not in "iu"
+            or sorted(arr.tolist()) != list(range(self.n_agents))
+        ):
             raise ValueError(f"context 'agent_to_entity' = {perm!r}: expected a permutation of range({self.n_agents})")
         return arr.astype(np.int64)
 

@@ -19,6 +19,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from cmarl_envs.core.checks import check_int
 from cmarl_envs.core.context import ContextFeature
 
 
@@ -45,9 +46,7 @@ class BatchedTask(ABC):
     continuous_shape: tuple[int, ...] | None = None
 
     def __init__(self, num_envs: int) -> None:
-        if num_envs < 1:
-            raise ValueError(f"num_envs={num_envs}: expected at least 1")
-        self.num_envs = num_envs
+        self.num_envs = check_int("num_envs", num_envs, low=1)
 
     def bind_agents(self, agent_to_entity: NDArray[np.int64]) -> None:
         """Receive the engine's ``[B, n]`` name-to-entity map (a view, updated in place)."""

@@ -19,6 +19,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
+from cmarl_envs.core.checks import check_int, check_optional_mapping, check_seed, is_integer, shown
 from cmarl_envs.core.engine import ContextualBatch
 from cmarl_envs.core.task import BatchedTask
 
@@ -65,6 +66,7 @@ class BatchedJointVectorEnv(VectorEnv):
             "permute_agents",
             "max_cycles",
         )
+        num_envs = check_int("num_envs", num_envs, low=1)
         engine_kwargs = {k: kwargs.pop(k) for k in engine_keys if k in kwargs}
         kwargs.pop("action_mask_in_obs", None)  # the joint view always carries masks
         self.render_context = bool(kwargs.pop("render_context", False))
@@ -85,20 +87,33 @@ class BatchedJointVectorEnv(VectorEnv):
     def reset(
         self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
-        """Reset every env (or those in ``options["reset_mask"]``); env ``i`` gets ``seed + i``."""
-        options = options or {}
-        mask = np.asarray(options.get("reset_mask", np.ones(self.num_envs, bool)), bool)
-        if mask.shape != (self.num_envs,):
-            raise ValueError(f"reset_mask has shape {mask.shape}, expected ({self.num_envs},)")
+        """Reset every env (or those in ``options["reset_mask"]``); env ``i`` gets ``seed + i``.
+
+        ``seed`` is None, an integer >= 0 (numpy integers too) or a sequence of ``num_envs``
+        of them (None allowed); ``options["reset_mask"]`` a ``[num_envs]`` bool array.
+        """
+        if self.closed:
+            raise RuntimeError("this vector env is closed: build a new one")
+        options = check_optional_mapping("options", options) or {}
+        mask = np.asarray(options.get("reset_mask", np.ones(self.num_envs, bool)))
+        if mask.dtype != bool or mask.shape != (self.num_envs,):
+            raise ValueError(
+                f"reset_mask must be a bool array of shape ({self.num_envs},), got {shown(options.get('reset_mask'))}"
+            )
         ids = np.flatnonzero(mask)
-        if isinstance(seed, int):
-            seeds: list[int | None] = [seed + i for i in range(self.num_envs)]
+        if is_integer(seed):
+            seeds: list[int | None] = [check_seed("seed", seed) + i for i in range(self.num_envs)]
         elif seed is None:
             seeds = [None] * self.num_envs
-        else:
-            seeds = list(seed)
+        elif isinstance(seed, (list, tuple, np.ndarray)):
+            seeds = [check_seed("seed", s) for s in list(seed)]
             if len(seeds) != self.num_envs:
                 raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
+        else:
+            raise TypeError(
+                f"seed must be None, an integer >= 0 or a list of {self.num_envs} of them, "
+                f"got {shown(seed)} ({type(seed).__name__})"
+            )
         pinned = options.get("context")
         self.engine.reset(ids, seeds=[seeds[i] for i in ids], pinned=[pinned] * len(ids))
         self._autoreset[ids] = False
@@ -109,13 +124,22 @@ class BatchedJointVectorEnv(VectorEnv):
         self, actions: NDArray[Any]
     ) -> tuple[dict[str, NDArray[Any]], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         """Step every env; envs that ended at the previous step are reset instead."""
+        if self.closed:
+            raise RuntimeError("this vector env is closed: build a new one")
         if not self._started:
             raise RuntimeError("call reset() before step()")
         eng = self.engine
         actions = np.asarray(actions)
         if actions.shape[:1] != (self.num_envs,):
             raise ValueError(f"actions have shape {actions.shape}, expected a leading batch of {self.num_envs}")
-        if self.task.continuous_shape is None and actions.dtype.kind in "ui":
+        if self.task.continuous_shape is not None:
+            if actions.dtype.kind not in "iuf":  # strings, complex numbers, bools: never converted
+                raise ValueError(f"continuous actions must be real numbers, got dtype {actions.dtype}")
+        elif actions.dtype.kind in "ui":
+            big = actions.dtype == np.uint64 and actions.ndim == 2  # values >= 2**63 would wrap in int64
+            if big and (actions >= self.task.n_actions).any():
+                b, i = np.argwhere(actions >= self.task.n_actions)[0]
+                raise ValueError(eng._where(b, i) + f"action {int(actions[b, i])} is outside Discrete({eng.n_actions})")
             actions = actions.astype(np.int64, copy=False)
         if self._autoreset.any():
             actions = actions.copy()

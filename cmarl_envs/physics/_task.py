@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from cmarl_envs.core.checks import check_bool, check_int
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.core.task import BatchedTask
 
@@ -33,12 +34,13 @@ class PhysicsTask(BatchedTask):
 
     def __init__(self, num_envs: int, continuous_actions: bool = False, n_discrete_actions: int = 9) -> None:
         super().__init__(num_envs)
-        if n_discrete_actions not in ACTION_TABLES:
+        continuous_actions = check_bool("continuous_actions", continuous_actions)
+        if check_int("n_discrete_actions", n_discrete_actions) not in ACTION_TABLES:
             raise ValueError(f"n_discrete_actions={n_discrete_actions}: expected 9 (VMAS) or 5 (MPE-style)")
         self.continuous_actions = bool(continuous_actions)
         self.continuous_shape = (2,) if continuous_actions else None
-        self.n_actions = n_discrete_actions
-        self._table = ACTION_TABLES[n_discrete_actions]
+        self.n_actions = int(n_discrete_actions)
+        self._table = ACTION_TABLES[self.n_actions]
         #: per-agent force scale ``[B, n]`` (a context feature in some tasks).
         self.force_scale = np.ones((num_envs, self.n_agents))
         #: the last step's team reward ``[B]``, written by the task's ``step``.

@@ -77,6 +77,7 @@ import pymunk
 from numpy.typing import NDArray
 
 from cmarl_envs.core.base import CMARLParallelEnv
+from cmarl_envs.core.checks import check_int, check_optional_int, check_real
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.physics._pymunk import PhysicsBatch, circle
 from cmarl_envs.physics._task import PhysicsTask, drag_feature, force_scale_feature
@@ -116,8 +117,11 @@ class DispersionTask(PhysicsTask):
         continuous_actions: bool = False,
         n_discrete_actions: int = 9,
     ) -> None:
+        n_agents = check_int("n_agents", n_agents)
         if n_agents < 1:
             raise ValueError(f"dispersion needs n_agents >= 1, got {n_agents}")
+        n_food = check_optional_int("n_food", n_food)
+        food_radius = check_real("food_radius", food_radius)
         n_food = n_agents if n_food is None else n_food
         if n_food < 1:
             raise ValueError(f"dispersion needs n_food >= 1, got {n_food}")

@@ -104,6 +104,7 @@ import pymunk
 from numpy.typing import NDArray
 
 from cmarl_envs.core.base import CMARLParallelEnv
+from cmarl_envs.core.checks import check_int
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.physics._pymunk import LINE_MIN_DIST, PhysicsBatch, circle
 from cmarl_envs.physics._task import PhysicsTask, drag_feature, force_scale_feature
@@ -182,9 +183,9 @@ class PassageTask(PhysicsTask):
     def __init__(
         self, num_envs: int, n_passages: int = 1, continuous_actions: bool = False, n_discrete_actions: int = 9
     ) -> None:
-        if not 1 <= n_passages <= N_SLOTS:
+        if not 1 <= check_int("n_passages", n_passages) <= N_SLOTS:
             raise ValueError(f"n_passages={n_passages}: expected 1 to {N_SLOTS} gaps")
-        self.n_agents, self.n_passages = N_AGENTS, n_passages
+        self.n_agents, self.n_passages = N_AGENTS, int(n_passages)
         super().__init__(num_envs, continuous_actions, n_discrete_actions)
         self.obs_dim = 6 + 2 * n_passages
         self.state_dim = self.obs_dim * N_AGENTS

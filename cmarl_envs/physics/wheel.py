@@ -74,6 +74,7 @@ import pymunk
 from numpy.typing import NDArray
 
 from cmarl_envs.core.base import CMARLParallelEnv
+from cmarl_envs.core.checks import check_int
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.physics._pymunk import PhysicsBatch, circle, segment_shape
 from cmarl_envs.physics._task import PhysicsTask, drag_feature, force_scale_feature
@@ -133,6 +134,7 @@ class WheelTask(PhysicsTask):
     def __init__(
         self, num_envs: int, n_agents: int = 4, continuous_actions: bool = False, n_discrete_actions: int = 9
     ) -> None:
+        n_agents = check_int("n_agents", n_agents)
         if n_agents < 1:
             raise ValueError(f"wheel needs n_agents >= 1, got {n_agents}")
         self.n_agents = n_agents

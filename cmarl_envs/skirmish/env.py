@@ -96,6 +96,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cmarl_envs.core.base import CMARLParallelEnv
+from cmarl_envs.core.checks import check_bool, check_choice, check_optional_int
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.core.task import BatchedTask
 from cmarl_envs.skirmish import _kernel, ai, scenarios, sim
@@ -127,16 +128,13 @@ def context_features(sc: Scenario) -> tuple[ContextFeature, ...]:
 
 def resolve_scenario(scenario: str, race: str | None, n_allies: int | None, n_enemies: int | None) -> Scenario:
     """The scenario named ``scenario`` with any of its race and sizes overridden."""
-    if scenario not in SCENARIOS:
-        raise ValueError(f"scenario={scenario!r}: expected one of {list(SCENARIOS)}")
-    base = SCENARIOS[scenario]
+    base = SCENARIOS[check_choice("scenario", scenario, SCENARIOS)]
+    n_allies, n_enemies = check_optional_int("n_allies", n_allies), check_optional_int("n_enemies", n_enemies)
     sc = Scenario(
-        base.race if race is None else race,
-        base.n_allies if n_allies is None else int(n_allies),
-        base.n_enemies if n_enemies is None else int(n_enemies),
+        base.race if race is None else check_choice("race", race, RACES),
+        base.n_allies if n_allies is None else n_allies,
+        base.n_enemies if n_enemies is None else n_enemies,
     )
-    if sc.race not in RACES:
-        raise ValueError(f"race={race!r}: expected one of {RACES}")
     if sc.n_allies < 2 or sc.n_enemies < 1:
         raise ValueError(f"n_allies={sc.n_allies}, n_enemies={sc.n_enemies}: expected n_allies >= 2, n_enemies >= 1")
     return sc
@@ -162,11 +160,11 @@ class SkirmishTask(BatchedTask):
         continuous_actions: bool = False,
     ) -> None:
         super().__init__(num_envs)
-        if continuous_actions:
+        if check_bool("continuous_actions", continuous_actions):
             raise ValueError("skirmish has discrete actions only: continuous_actions=True is not supported")
-        if difficulty not in ai.DIFFICULTIES:
-            raise ValueError(f"difficulty={difficulty!r}: expected one of {ai.DIFFICULTIES}")
-        if isinstance(step_seconds, bool) or not isinstance(step_seconds, (int, float)) or not step_seconds > 0:
+        check_choice("difficulty", difficulty, ai.DIFFICULTIES)
+        real = isinstance(step_seconds, (int, float)) and not isinstance(step_seconds, bool)
+        if not real or not 0 < step_seconds < float("inf"):
             raise ValueError(f"step_seconds={step_seconds!r}: expected a positive number of seconds")
         if not isinstance(smacv2_observation_quirk, (bool, np.bool_)):
             raise ValueError(f"smacv2_observation_quirk={smacv2_observation_quirk!r}: expected True or False")

@@ -21,6 +21,7 @@ says which env and which operation failed (the task wraps its calls with :data:`
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import itertools
 import os
@@ -323,6 +324,58 @@ class TraciSimulation(Simulation):
         self.stderr.seek(0)
         lines = self.stderr.read().decode(errors="replace").strip().splitlines()
         return "; ".join(lines[-3:])
+
+
+#: content digest of a net (+ route file, begin time) -> SUMO's complaint ("" when it loads)
+_checked_inputs: dict[tuple[str, ...], str] = {}
+#: (path, size, mtime) -> content digest, so that an unchanged file is not read again
+_file_digests: dict[tuple[str, int, int], str] = {}
+
+
+def _digest(path: str) -> str:
+    stat = os.stat(path)
+    key = (os.path.abspath(path), stat.st_size, stat.st_mtime_ns)
+    if key not in _file_digests:
+        digest = hashlib.sha256()
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                digest.update(block)
+        _file_digests[key] = digest.hexdigest()
+    return _file_digests[key]
+
+
+def _sumo_complaint(options: Sequence[str], begin: int) -> str:
+    """What a ``sumo`` subprocess says about loading ``options`` for one simulated second ("" if it loads)."""
+    quiet = ("--no-step-log", "true", "--duration-log.disable", "true", "--no-warnings", "true")
+    cmd = [sumo_binary(), *options, "--begin", str(begin), "--end", str(begin + 1), *quiet]
+    done = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, timeout=600)
+    if done.returncode == 0:
+        return ""
+    lines = [x for x in done.stderr.decode(errors="replace").splitlines() if x.startswith("Error")]
+    how = f"sumo exited with {done.returncode}" if done.returncode > 0 else f"sumo died of signal {-done.returncode}"
+    return "; ".join([*dict.fromkeys(lines)][:3] + [how])
+
+
+def check_inputs(net_file: str, route_file: str | None, begin: int = 0) -> None:
+    """Make sure SUMO can load ``net_file`` (and ``route_file``) before a simulation starts.
+
+    libsumo has no way back from some bad files (a net with corrupt shapes kills the process
+    inside ``libsumo.start``), so the files are first loaded by a ``sumo`` subprocess for one
+    simulated second: the net alone, then with the routes, so that the error names the bad
+    file. The verdict is cached per file content, so repeated resets pay nothing.
+
+    :raises SumoError: naming the file and SUMO's own message.
+    """
+    files = [("net file", net_file, ["-n", net_file])]
+    if route_file is not None:
+        files.append(("route file", route_file, ["-n", net_file, "-r", route_file]))
+    key: tuple[str, ...] = (str(begin),)
+    for what, path, options in files:
+        key += (_digest(path),)
+        if key not in _checked_inputs:
+            _checked_inputs[key] = _sumo_complaint(options, begin)
+        if _checked_inputs[key]:
+            raise SumoError(f"SUMO cannot load the {what} {path!r}: {_checked_inputs[key]}")
 
 
 def open_simulation(backend: str, lanes: Sequence[str]) -> Simulation:

@@ -122,6 +122,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cmarl_envs.core.base import CMARLParallelEnv
+from cmarl_envs.core.checks import check_bool, check_optional_int, check_real, is_real, shown
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.core.task import BatchedTask
 from cmarl_envs.traffic import _sumo
@@ -221,8 +222,16 @@ class TrafficGridTask(BatchedTask):
                 f"num_envs={num_envs}: traffic runs one SUMO simulation per env; "
                 "vectorise with gymnasium.vector.AsyncVectorEnv (one process each)"
             )
-        if continuous_actions:
+        if check_bool("continuous_actions", continuous_actions):
             raise ValueError("traffic has discrete actions only (the next green phase)")
+        rows, cols = check_optional_int("rows", rows, low=1), check_optional_int("cols", cols, low=1)
+        lanes = check_optional_int("lanes", lanes, low=1)
+        turn_lanes = check_optional_int("turn_lanes", turn_lanes, low=0)
+        for key, value in (("block_length", block_length), ("turn_lane_length", turn_lane_length)):
+            if value is not None:
+                check_real(key, value, low=0.0)
+        if not is_real(begin_time):
+            raise TypeError(f"begin_time must be a whole number of seconds >= 0, got {shown(begin_time)}")
         self._check_arguments(backend, reward, on_teleport, time_to_teleport, delta_time, yellow_time, min_green)
         grid_args = {
             "rows": rows, "cols": cols, "block_length": block_length, "lanes": lanes,
@@ -305,9 +314,11 @@ class TrafficGridTask(BatchedTask):
             raise ValueError(f"reward={reward!r}: expected one of {REWARDS}")
         if on_teleport not in ("raise", "count"):
             raise ValueError(f"on_teleport={on_teleport!r}: expected 'raise' or 'count'")
-        if not (time_to_teleport == -1 or time_to_teleport > 0):
+        if not (check_real("time_to_teleport", time_to_teleport) == -1 or time_to_teleport > 0):
             raise ValueError(f"time_to_teleport={time_to_teleport!r}: expected -1 (never) or a positive time in s")
         for key, value in (("delta_time", delta_time), ("yellow_time", yellow_time), ("min_green", min_green)):
+            if not is_real(value):
+                raise TypeError(f"{key} must be a positive whole number of seconds, got {shown(value)}")
             if int(value) != value or value < 1:
                 raise ValueError(f"{key}={value!r}: expected a positive whole number of seconds")
         if yellow_time >= delta_time:
@@ -433,6 +444,10 @@ class TrafficGridTask(BatchedTask):
         raise _sumo.SumoError(message) from error
 
     def _load(self) -> None:
+        try:  # before libsumo sees them: a bad net can crash it (see _sumo.check_inputs)
+            _sumo.check_inputs(self.network.net_file, self.route_file, self.begin_time)
+        except _sumo.SumoError as e:
+            self._fail("loading the episode", e)
         if self.sim is None:
             self.sim = _sumo.open_simulation(self.backend, self.tracked_lanes)
             self._finalizer = _sumo.release_on_collect(self, self.sim)

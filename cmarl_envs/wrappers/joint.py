@@ -15,6 +15,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
+from cmarl_envs.core.checks import check_seed
 from cmarl_envs.core.vector import joint_action_space, joint_observation_space
 
 
@@ -66,15 +67,24 @@ class JointAgentEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
-        """Reset the parallel env; ``info`` carries the new ``context`` where the env has one."""
+        """Reset the parallel env; ``info`` carries the new ``context`` where the env has one.
+
+        :raises TypeError: for a seed that is not None or an integer >= 0 (numpy integers are integers).
+        """
+        seed = check_seed("seed", seed)
         super().reset(seed=seed)
         obs, infos = self.env.reset(seed=seed, options=options)
         info = self._context_info()
         return self._joint(obs, infos), info
 
     def step(self, action: NDArray[Any]) -> tuple[dict[str, NDArray[Any]], float, bool, bool, dict[str, Any]]:
-        """Give agent ``i`` action ``action[i]``; return the team reward and episode ends."""
-        action = np.asarray(action)
+        """Give agent ``i`` action ``action[i]``; return the team reward and episode ends.
+
+        :raises ValueError: for an action whose shape is not the action space's (``[n]``, or
+            ``[n, d]`` when continuous) or whose dtype is not integer (real when continuous);
+            the parallel env then checks each agent's value.
+        """
+        action = self._check_action(action)
         live = self.env.agents
         actions = {a: self._agent_action(action, i) for i, a in enumerate(self.agents) if a in live}
         obs, rewards, terms, truncs, infos = self.env.step(actions)
@@ -94,9 +104,21 @@ class JointAgentEnv(gym.Env):
             info.update(self._context_info())
         return self._joint(obs, infos), reward, terminated, truncated, info
 
+    def _check_action(self, action: Any) -> NDArray[Any]:
+        """The joint action as an array of the action space's shape, or a ``ValueError`` (as ``make_vec``'s)."""
+        array = np.asarray(action)
+        want = self.action_space.shape
+        if array.shape != want:
+            raise ValueError(f"actions have shape {array.shape}, expected {want}")
+        if self.n_actions is not None and array.dtype.kind not in "iu":
+            raise ValueError(f"discrete actions must be integers, got dtype {array.dtype}")
+        if self.n_actions is None and array.dtype.kind not in "iuf":
+            raise ValueError(f"continuous actions must be real numbers, got dtype {array.dtype}")
+        return array
+
     def _agent_action(self, action: NDArray[Any], i: int) -> Any:
         if self.n_actions is not None:
-            return int(action[i]) if np.issubdtype(action.dtype, np.integer) else action[i]
+            return int(action[i])  # exact (checked integer dtype); the parallel env checks the range
         return action[i].astype(np.float32)
 
     def _joint(self, obs: dict[str, Any], infos: dict[str, dict[str, Any]]) -> dict[str, NDArray[Any]]:

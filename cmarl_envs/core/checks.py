@@ -1,0 +1,114 @@
+"""Argument checks for the envs' public entry points: one style of error everywhere.
+
+Every check either returns the value (as the plain Python type) or raises ``TypeError`` (the
+wrong kind of value) or ``ValueError`` (the right kind, out of range), with a message of the
+form ``name must be <expected>, got <value>``. Nothing is coerced: a float is never rounded
+to an integer, a string is never read as a number or a boolean; numpy integers, floats and
+booleans count as their Python kinds.
+
+The same rules as ``caid_algo.common.checks`` (which needs torch); ``cmarl_envs`` must import
+without torch or ``caid_algo``, so the few checks the envs need live here.
+
+>>> check_int("num_envs", 4, low=1)
+4
+>>> check_int("num_envs", 2.5, low=1)
+Traceback (most recent call last):
+...
+TypeError: num_envs must be an integer >= 1, got 2.5 (float)
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Collection, Mapping
+from typing import Any
+
+import numpy as np
+
+
+def shown(value: Any) -> str:
+    """The value as an error message shows it (long reprs cut, so that a huge array stays readable)."""
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def is_integer(value: Any) -> bool:
+    """Whether ``value`` is an integer: ``int`` or a numpy integer, never ``bool`` (nor ``np.bool_``)."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool | np.bool_)
+
+
+def is_real(value: Any) -> bool:
+    """Whether ``value`` is a real number (int, float, numpy int/float), never a bool, string or complex."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+
+
+def _bounds(low: float | None, high: float | None) -> str:
+    if low is not None and high is not None:
+        return f" in [{low}, {high}]"
+    if low is not None:
+        return f" >= {low}"
+    if high is not None:
+        return f" <= {high}"
+    return ""
+
+
+def check_int(name: str, value: Any, *, low: int | None = None, high: int | None = None) -> int:
+    """An integer in ``[low, high]`` (either bound optional).
+
+    :raises TypeError: for anything but ``int`` or a numpy integer (``bool`` and floats included).
+    :raises ValueError: outside the bounds.
+    """
+    expected = "an integer" + _bounds(low, high)
+    if not is_integer(value):
+        raise TypeError(f"{name} must be {expected}, got {shown(value)} ({type(value).__name__})")
+    value = int(value)
+    if (low is not None and value < low) or (high is not None and value > high):
+        raise ValueError(f"{name} must be {expected}, got {value}")
+    return value
+
+
+def check_optional_int(name: str, value: Any, *, low: int | None = None, high: int | None = None) -> int | None:
+    """None, or an integer as :func:`check_int` wants it."""
+    return None if value is None else check_int(name, value, low=low, high=high)
+
+
+def check_real(name: str, value: Any, *, low: float | None = None, high: float | None = None) -> float:
+    """A finite real number in ``[low, high]``; integers are real numbers too.
+
+    :raises TypeError: for bools, strings, complex numbers and other non-reals.
+    :raises ValueError: for NaN, infinities and values outside the bounds.
+    """
+    bounds = _bounds(low, high)
+    if not is_real(value):
+        raise TypeError(f"{name} must be a finite number{bounds}, got {shown(value)} ({type(value).__name__})")
+    value = float(value)
+    if not math.isfinite(value) or (low is not None and value < low) or (high is not None and value > high):
+        raise ValueError(f"{name} must be a finite number{bounds}, got {value}")
+    return value
+
+
+def check_bool(name: str, value: Any) -> bool:
+    """``True`` or ``False`` (``np.bool_`` too); ``0``, ``1``, ``"no"`` and None are refused."""
+    if not isinstance(value, bool | np.bool_):
+        raise TypeError(f"{name} must be True or False, got {shown(value)} ({type(value).__name__})")
+    return bool(value)
+
+
+def check_choice(name: str, value: Any, choices: Collection[str]) -> str:
+    """One of ``choices`` (strings); anything else, unhashable values included, is a ``ValueError``."""
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name}={shown(value)}: expected one of {list(choices)}")
+    return value
+
+
+def check_seed(name: str, value: Any) -> int | None:
+    """None or an integer >= 0 (what Gymnasium's seeding accepts); ``1.9``, ``"1"`` and ``True`` are refused."""
+    return check_optional_int(name, value, low=0)
+
+
+def check_optional_mapping(name: str, value: Any) -> Mapping[Any, Any] | None:
+    """None or a dict (any ``Mapping``)."""
+    if value is not None and not isinstance(value, Mapping):
+        raise TypeError(f"{name} must be None or a dict, got {shown(value)} ({type(value).__name__})")
+    return value
