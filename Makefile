@@ -1,6 +1,6 @@
 # The commands a newcomer types. Each builds the virtual environment on first use.
 #   make demo   train CAID on protoss_5_vs_5 for a minute, print its learning curve, save the model
-#   make gifs   roll out every physics task, print returns, write GIFs to outputs/
+#   make gifs   roll out every physics task, protoss_5_vs_5 and traffic_grid3x4, write GIFs to outputs/
 #   make test   lint and run the test suite
 VENV ?= .venv
 PYTHON ?= python3

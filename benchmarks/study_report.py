@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -185,7 +186,24 @@ def calibration_table(runs_by_task: dict[str, dict[str, list[Run]]]) -> list[str
     return lines
 
 
-def report(results: Path, docs: Path) -> None:
+def progress_table(runs: list[Run], planned: int) -> list[str]:
+    """Every cell of ``benchmarks/study.py`` with the seeds that have a result file, so a partial page says so."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("study", ROOT / "benchmarks" / "study.py")
+    study = importlib.util.module_from_spec(spec)
+    sys.modules["study"] = study  # its dataclasses look their module up there
+    spec.loader.exec_module(study)  # type: ignore[union-attr]
+    lines = ["| group | cell | setting | budget | seeds done | of |", "|---|---|---|---|---|---|"]
+    for name, cell in study.CELLS.items():
+        seeds = sorted(r["seed"] for r in runs if r["cell"] == name)
+        want = 2 if cell.group == "pilot" else planned
+        done = ", ".join(map(str, seeds)) or "none"
+        lines.append(f"| {cell.group} | `{name}` | {cell.label} | {cell.steps:,} | {done} | {want} |")
+    return lines
+
+
+def report(results: Path, docs: Path, planned: int = 3) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -217,6 +235,15 @@ def report(results: Path, docs: Path) -> None:
         "train minutes are not a speed measurement.",
         "",
     ]
+    lines += [
+        "## Progress",
+        "",
+        f"Each cell's seeds with a result file (the study plans {planned} seeds a cell, "
+        "the pilot 2); cells with none are not on this page yet.",
+        "",
+        *progress_table(runs, planned),
+        "",
+    ]
     order = ("physics", "skirmish", "pilot")
     for group in sorted(groups, key=lambda g: order.index(g) if g in order else len(order)):
         tasks = groups[group]
@@ -246,8 +273,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", type=Path, default=RESULTS)
     parser.add_argument("--docs", type=Path, default=ROOT / "docs")
+    parser.add_argument("--planned-seeds", type=int, default=3, help="seeds the study plans per cell")
     args = parser.parse_args()
-    report(args.results, args.docs)
+    report(args.results, args.docs, args.planned_seeds)
 
 
 if __name__ == "__main__":
