@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
-from cmarl_envs.core.checks import check_bool, check_optional_int, check_optional_mapping, check_seed, shown
+from cmarl_envs.core.checks import check_bool, check_optional_int, check_optional_mapping, check_seed, is_integer, shown
 from cmarl_envs.core.context import ContextSampler, Selector
 from cmarl_envs.core.task import BatchedTask
 
@@ -156,7 +156,10 @@ class ContextualBatch:
         return values
 
     def _check_permutation(self, perm: Any) -> NDArray[np.int64]:
-        arr = np.asarray(perm) if isinstance(perm, (list, tuple, np.ndarray)) else np.zeros(0, object)
+        integers = isinstance(perm, np.ndarray) or (
+            isinstance(perm, (list, tuple)) and all(is_integer(j) for j in perm)
+        )  # bools and floats are not entity indices
+        arr = np.asarray(perm) if integers else np.zeros(0, object)
         if (
             arr.shape != (self.n_agents,)
             or arr.dtype.kind not in "iu"
