@@ -6,8 +6,8 @@ VENV ?= .venv
 PYTHON ?= python3
 # CI pins the CPU build that lies on its machine; elsewhere pip picks your usual torch.
 TORCH_SPEC ?= torch>=2.2
-# ray: tests/caid_algo/test_sweep.py runs sweeps on a local Ray
-EXTRAS ?= dev,bench,ray
+# ray: tests/caid_algo/test_sweep.py runs sweeps on a local Ray; docs: tests/test_docs_site.py builds the site
+EXTRAS ?= dev,bench,ray,docs
 PY := $(VENV)/bin/python
 
 .PHONY: demo gifs test lint bench clean
