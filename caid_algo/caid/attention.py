@@ -27,6 +27,11 @@ from numba import njit, prange, types
 from numba.extending import intrinsic, overload
 from torch.nn import functional as F
 
+from cmarl_envs.core.cache import notify_first_compile
+
+# compiled on first use: ~16 s on 2 cores with no cache, then loaded from NUMBA_CACHE_DIR
+notify_first_compile(__name__, "CAID's attention kernel", "about 15-20 s on 2 cores")
+
 #: batch chunks of one kernel call, shared among numba's threads
 _CHUNKS = 32
 _KERNEL_DTYPES = (torch.float32, torch.float64)

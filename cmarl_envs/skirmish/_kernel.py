@@ -20,6 +20,11 @@ import math
 import numba
 import numpy as np
 
+from cmarl_envs.core.cache import notify_first_compile
+
+# compiled on first use: ~16-27 s on 2 cores with no cache, then loaded from NUMBA_CACHE_DIR
+notify_first_compile(__name__, "the skirmish kernels", "about 15-30 s on 2 cores")
+
 #: columns of the ``[9, len(COLUMNS)]`` type table, one per :class:`~cmarl_envs.skirmish.units.UnitType` field.
 COLUMNS = (
     "hp",

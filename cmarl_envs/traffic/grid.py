@@ -122,6 +122,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cmarl_envs.core.base import CMARLParallelEnv
+from cmarl_envs.core.cache import share_mode
 from cmarl_envs.core.checks import check_bool, check_optional_int, check_real, is_real, shown
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.core.task import BatchedTask
@@ -380,6 +381,7 @@ class TrafficGridTask(BatchedTask):
             fd, tmp = tempfile.mkstemp(suffix=".rou.xml", dir=path.parent)
             os.close(fd)
             self.routes.write(Path(tmp))
+            share_mode(tmp)  # readable by the group, as the umask says, not mkstemp's 0600
             os.replace(tmp, path)
         return str(path)
 

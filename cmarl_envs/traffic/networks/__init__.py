@@ -1,7 +1,8 @@
 """SUMO networks: synthetic grids from ``netgenerate``, cached, and what a task reads from them.
 
 :func:`grid_network` writes ``grid_<rows>x<cols>_<length>m_<lanes>l[_<k>t<len>m].net.xml``
-under the cache folder (``$CMARL_CACHE/traffic``, else ``~/.cache/cmarl/traffic``) on
+under the cache folder (:func:`cmarl_envs.core.cache.cache_dir`: ``$CMARL_CACHE/traffic``, else
+``$XDG_CACHE_HOME/cmarl/traffic``, else ``~/.cache/cmarl/traffic``; files readable by the group) on
 first use and reuses it afterwards (the ``_<k>t<len>m`` part for ``turn_lanes=k``
 dedicated left-turn lanes of ``len`` metres). Every junction is a traffic light (``-j traffic_light``:
 ``--tls.guess`` builds none on small grids) and every junction has four approaches
@@ -21,6 +22,8 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
+from cmarl_envs.core.cache import cache_dir as core_cache_dir
+from cmarl_envs.core.cache import share_mode, write_text_atomic
 from cmarl_envs.traffic._sumo import netgenerate_binary
 
 
@@ -70,10 +73,8 @@ class Network:
 
 
 def cache_dir() -> Path:
-    """The folder generated networks are cached in."""
-    root = os.environ.get("CMARL_CACHE")
-    base = Path(root) if root else Path.home() / ".cache" / "cmarl"
-    return base / "traffic"
+    """The folder generated networks are cached in: ``traffic/`` in :func:`cmarl_envs.core.cache.cache_dir`."""
+    return core_cache_dir("traffic")
 
 
 def grid_network(
@@ -154,6 +155,7 @@ def _netgenerate(
         out = subprocess.run([*cmd, "-o", tmp], capture_output=True, text=True, timeout=120)
         if out.returncode != 0:
             raise RuntimeError(f"netgenerate failed ({out.returncode}): {out.stderr.strip()}")
+        share_mode(tmp)  # mkstemp's 0600 would hide a shared cache from the group
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -245,8 +247,5 @@ def demo_scenario() -> tuple[str, str]:
                 f'period="exp({100 / 3600:.6f})" departLane="best" departSpeed="max"/>'
             )
         lines.append("</routes>")
-        fd, tmp = tempfile.mkstemp(suffix=".rou.xml", dir=path.parent)
-        os.close(fd)
-        Path(tmp).write_text("\n".join(lines) + "\n")
-        os.replace(tmp, path)
+        write_text_atomic(path, "\n".join(lines) + "\n", suffix=".rou.xml")
     return net.net_file, str(path)
