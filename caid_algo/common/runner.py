@@ -7,6 +7,8 @@ vector env; :class:`EpisodeRunner` cuts its stream of steps into whole :class:`E
 
 from __future__ import annotations
 
+import difflib
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -16,7 +18,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from numpy.typing import NDArray
-from pettingzoo import ParallelEnv
+from pettingzoo import AECEnv, ParallelEnv
 
 from caid_algo.common.buffer import Episode
 
@@ -48,8 +50,16 @@ def make_vector_env(env: EnvLike, n_envs: int) -> VectorEnv:
 
     if n_envs < 1:
         raise ValueError(f"n_envs must be >= 1, got {n_envs}")
+    if isinstance(env, AECEnv):
+        raise ValueError(_AEC_HINT.format(type(env).__name__))
     if isinstance(env, str):
-        spec = gym.spec(env)
+        try:
+            spec = gym.spec(env)
+        except gym.error.Error as e:
+            hint = _suggest_id(env)
+            if hint is None:
+                raise
+            raise ValueError(f"{env!r} is not a Gymnasium id: did you mean {hint!r}? ({e})") from e
         if spec.vector_entry_point is not None:
             venv: VectorEnv = gym.make_vec(env, num_envs=n_envs, vectorization_mode="vector_entry_point")
         else:
@@ -65,11 +75,37 @@ def make_vector_env(env: EnvLike, n_envs: int) -> VectorEnv:
         single = JointAgentEnv(env) if isinstance(env, ParallelEnv) else env
         venv = gym.vector.SyncVectorEnv([lambda: single])
     elif callable(env):
-        venv = gym.vector.SyncVectorEnv([lambda: JointAgentEnv(env()) for _ in range(n_envs)])
+        venv = gym.vector.SyncVectorEnv([lambda: JointAgentEnv(_parallel(env())) for _ in range(n_envs)])
     else:
         raise ValueError(f"env must be a Gymnasium id, a ParallelEnv, a factory or a vector env, got {type(env)}")
     check_joint_spaces(venv)
     return venv
+
+
+_AEC_HINT = (
+    "got a PettingZoo AEC env ({}): caid_algo's algorithms step every agent at once, so they take a ParallelEnv; "
+    "wrap it with pettingzoo.utils.conversions.aec_to_parallel(env), or build the task's parallel_env()"
+)
+
+
+def _parallel(env: Any) -> Any:
+    """``env`` unless it is an AEC env, which gets the hint to convert it."""
+    if isinstance(env, AECEnv):
+        raise ValueError(_AEC_HINT.format(type(env).__name__))
+    return env
+
+
+def _suggest_id(env: str) -> str | None:
+    """The ``cmarl_envs`` Gymnasium id that an unknown id most likely means (``"balance"``), or ``None``."""
+    import cmarl_envs
+
+    def key(name: str) -> str:  # case, separators, the namespace and the version do not count
+        name = name.lower().split(":")[-1].removeprefix("cmarl_envs/")
+        return re.sub(r"[^a-z0-9]", "", re.sub(r"-v\d+$", "", name))
+
+    ids = {key(name): cmarl_envs.gym_id(name) for name in cmarl_envs.list_envs()}
+    close = difflib.get_close_matches(key(env), list(ids), n=1, cutoff=0.8)
+    return ids[close[0]] if close else None
 
 
 def check_joint_spaces(venv: VectorEnv) -> JointDims:
