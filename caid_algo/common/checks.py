@@ -16,7 +16,6 @@ ValueError: batch_size must be an integer >= 1, got 0
 from __future__ import annotations
 
 import math
-import numbers
 import os
 from collections.abc import Collection, Mapping
 from typing import Any
@@ -24,36 +23,26 @@ from typing import Any
 import numpy as np
 import torch
 
+# the torch-free rules are the envs' own (one message style across the two packages)
+from cmarl_envs.core.checks import check_bool, check_int, check_optional_int, is_integer, is_real
+from cmarl_envs.core.checks import shown as _shown
 
-def _shown(value: Any) -> str:
-    """The value as an error message shows it (long reprs cut, so that a huge array stays readable)."""
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
-def is_integer(value: Any) -> bool:
-    """Whether ``value`` is an integer: ``int`` or a numpy integer, never ``bool`` (nor ``np.bool_``)."""
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool | np.bool_)
-
-
-def check_int(name: str, value: Any, *, low: int | None = None, high: int | None = None) -> int:
-    """An integer in ``[low, high]`` (either bound optional).
-
-    :raises TypeError: for anything but ``int`` or a numpy integer (``bool`` and floats included).
-    :raises ValueError: outside the bounds.
-    """
-    expected = "an integer" + _bounds_text(low, high, False, False)
-    if not is_integer(value):
-        raise TypeError(f"{name} must be {expected}, got {_shown(value)} ({type(value).__name__})")
-    value = int(value)
-    if (low is not None and value < low) or (high is not None and value > high):
-        raise ValueError(f"{name} must be {expected}, got {value}")
-    return value
-
-
-def check_optional_int(name: str, value: Any, *, low: int | None = None, high: int | None = None) -> int | None:
-    """None, or an integer as :func:`check_int` wants it."""
-    return None if value is None else check_int(name, value, low=low, high=high)
+__all__ = [
+    "check_array",
+    "check_bool",
+    "check_choice",
+    "check_device",
+    "check_int",
+    "check_keys",
+    "check_optional_bool",
+    "check_optional_int",
+    "check_optional_path",
+    "check_path",
+    "check_real",
+    "check_seed",
+    "check_shape",
+    "is_integer",
+]
 
 
 def check_real(
@@ -71,7 +60,7 @@ def check_real(
     :raises ValueError: for NaN, infinities and values outside the bounds.
     """
     bounds = _bounds_text(low, high, low_open, high_open)
-    if not isinstance(value, numbers.Real) or isinstance(value, bool | np.bool_):
+    if not is_real(value):
         raise TypeError(f"{name} must be a finite number{bounds}, got {_shown(value)} ({type(value).__name__})")
     value = float(value)
     below = low is not None and (value <= low if low_open else value < low)
@@ -91,13 +80,6 @@ def _bounds_text(low: float | None, high: float | None, low_open: bool, high_ope
     if high is not None:
         return f" {'<' if high_open else '<='} {high}"
     return ""
-
-
-def check_bool(name: str, value: Any) -> bool:
-    """``True`` or ``False`` (``np.bool_`` too); ``0``, ``1``, ``"no"`` and None are refused."""
-    if not isinstance(value, bool | np.bool_):
-        raise TypeError(f"{name} must be True or False, got {_shown(value)} ({type(value).__name__})")
-    return bool(value)
 
 
 def check_optional_bool(name: str, value: Any) -> bool | None:
