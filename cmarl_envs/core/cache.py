@@ -144,8 +144,8 @@ def notify_first_compile(module: str, what: str, seconds: str) -> None:
             self.done = True
             where = os.environ.get("NUMBA_CACHE_DIR") or "numba's default cache folder"
             warnings.warn(
-                f"cmarl: numba is compiling {what} (no compiled cache yet, or the sources changed); "
-                f"this takes {seconds}, once: later processes load the cache from {where}",
+                f"cmarl: numba is compiling {what} (nothing in its cache for these argument types yet), "
+                f"which takes {seconds}; later processes load the compiled code from {where}",
                 CompilationNotice,
                 stacklevel=_first_frame_outside(os.path.dirname(numba.__file__), contextlib.__file__),
             )
