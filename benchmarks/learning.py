@@ -81,7 +81,7 @@ def random_policy(env, episodes: int, seed: int) -> dict[str, float]:
         for b in np.flatnonzero(term | trunc):
             returns.append(float(running[b]))
             running[b] = 0.0
-            ep = infos.get("episode", {})
+            ep = infos.get("cmarl_episode", {})
             stats.append({k: float(v[b]) for k, v in ep.items() if not k.startswith("_") and np.ndim(v[b]) == 0})
     out = {"return_mean": float(np.mean(returns[:episodes]))}
     for k in stats[0] if stats else {}:

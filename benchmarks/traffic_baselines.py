@@ -45,7 +45,7 @@ def episode(preset: str, controller: str, seed: int) -> dict[str, float]:
     obs, infos = env.reset(seed=seed)
     while env.agents:
         obs, _, _, _, infos = env.step(ctrl(obs, infos))
-    out = infos[env.possible_agents[0]]["episode"]
+    out = env.metrics()
     env.close()
     return out
 

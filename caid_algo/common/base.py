@@ -326,7 +326,7 @@ class ValueDecomposition:
         :param n_episodes: episodes to average over, an integer >= 1.
         :param env: where to evaluate (any form the constructor takes).
         :param seed: reset seed of the evaluation env.
-        :return: ``return_mean`` and the mean of every scalar metric the env reports in ``info["episode"]``.
+        :return: ``return_mean`` and the mean of every scalar metric the env reports in ``info["cmarl_episode"]``.
         """
         n_episodes = check_int("n_episodes", n_episodes, low=1)
         seed = check_optional_int("seed", seed, low=0)

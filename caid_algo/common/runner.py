@@ -173,13 +173,13 @@ class EpisodeRunner:
         """Step every env.
 
         :param actions: ``[num_envs, n]``.
-        :return: the episodes that ended at this step, and their ``info["episode"]`` entries.
+        :return: the episodes that ended at this step, and their ``info["cmarl_episode"]`` entries.
         """
         obs, reward, terminated, truncated, info = self.venv.step(actions)
         self.obs = obs
         done: list[Episode] = []
         stats: list[dict[str, Any]] = []
-        ep_info, ep_mask = info.get("episode"), info.get("_episode")
+        ep_info, ep_mask = info.get("cmarl_episode"), info.get("_cmarl_episode")  # our key, not Gymnasium's "episode"
         for b in range(self.num_envs):
             if self._resetting[b]:  # this step reset env b: its observation starts an episode
                 self._tracks[b] = self._new_track(b)

@@ -71,7 +71,7 @@ def random_policy(env: Any, episodes: int, seed: int) -> dict[str, float]:
         obs, reward, term, trunc, infos = env.step((rng.random(mask.shape) * mask).argmax(-1))
         running += reward
         for b in np.flatnonzero(term | trunc):
-            ep = infos.get("episode", {})
+            ep = infos.get("cmarl_episode", {})
             row = {k: float(v[b]) for k, v in ep.items() if not k.startswith("_") and np.ndim(v[b]) == 0}
             stats.append({**row, "return": float(running[b])})
             running[b] = 0.0

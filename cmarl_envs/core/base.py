@@ -17,7 +17,7 @@ from pettingzoo import ParallelEnv
 
 from cmarl_envs.core.checks import check_bool, check_optional_mapping, is_integer, shown
 from cmarl_envs.core.context import ContextFeature, Selector, context_space
-from cmarl_envs.core.engine import ContextualBatch
+from cmarl_envs.core.engine import EPISODE_PREFIX, ContextualBatch
 from cmarl_envs.core.task import BatchedTask
 
 
@@ -44,7 +44,13 @@ class CMARLParallelEnv(ParallelEnv):
     :param obs_context_features: features appended to each observation.
     :param permute_agents: shuffle the name-to-entity map each episode (default ``True``).
     :param max_cycles: time limit in steps (the task's default when ``None``).
-    :param action_mask_in_obs: observations are ``Dict(observation, action_mask)``.
+    :param action_mask_in_obs: observations are ``Dict(observation, action_mask)`` (and the
+        mask is then not repeated in the infos).
+    :param masked_actions: ``"raise"`` (default): a masked action raises ``ValueError``;
+        ``"noop"``: it is replaced by the agent's first legal action (the no-op or stop action
+        where the task has one), ``infos[agent]["masked_action_replaced"]`` is 1 for that step
+        and the episode statistic ``masked_actions_replaced`` counts them. Tasks without masks
+        (physics) accept either.
     :param render_mode: ``None`` or ``"rgb_array"``.
     :param render_context: frames get a caption strip below them with the episode's context
         values (what changed between episodes); default ``False``.
@@ -65,6 +71,7 @@ class CMARLParallelEnv(ParallelEnv):
         permute_agents: bool = True,
         max_cycles: int | None = None,
         action_mask_in_obs: bool = False,
+        masked_actions: str = "raise",
         render_mode: str | None = None,
         render_context: bool = False,
         **task_kwargs: Any,
@@ -86,6 +93,7 @@ class CMARLParallelEnv(ParallelEnv):
             obs_context_features=obs_context_features,
             permute_agents=permute_agents,
             max_cycles=max_cycles,
+            masked_actions=masked_actions,
         )
         self.task = task
         self.render_mode = render_mode
@@ -136,6 +144,13 @@ class CMARLParallelEnv(ParallelEnv):
         return self.engine.context_ids[0]
 
     @property
+    def context_phase(self) -> str | None:
+        """The name of the in-episode context phase in force (``None`` for tasks without phases);
+        the infos carry its index in ``env.context["schedule"]`` as ``context_phase_index``."""
+        self._require_reset()
+        return self.engine.context_phase(0)
+
+    @property
     def num_steps(self) -> int:
         """Steps taken in the current episode."""
         return int(self.engine.steps[0])
@@ -155,7 +170,7 @@ class CMARLParallelEnv(ParallelEnv):
         self.engine.reset([0], seeds=[seed], pinned=[pinned])
         self._started = True
         self.agents = list(self.possible_agents)
-        return self._observations(), self._infos(final=False)
+        return self._observations(), self._infos()
 
     def step(
         self, actions: Mapping[str, Any]
@@ -169,7 +184,7 @@ class CMARLParallelEnv(ParallelEnv):
         eng = self.engine
         reward = float(eng.reward[0])
         term, trunc = bool(eng.terminated[0]), bool(eng.truncated[0])
-        obs, infos = self._observations(), self._infos(final=term or trunc)
+        obs, infos = self._observations(), self._infos()
         rewards = {a: reward for a in self.agents}
         terminations = {a: term for a in self.agents}
         truncations = {a: trunc for a in self.agents}
@@ -214,21 +229,30 @@ class CMARLParallelEnv(ParallelEnv):
             return {a: {"observation": obs[i], "action_mask": masks[i]} for i, a in enumerate(self.possible_agents)}
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}
 
-    def _infos(self, final: bool) -> dict[str, dict[str, Any]]:
+    def _infos(self) -> dict[str, dict[str, Any]]:
+        """Per-agent infos: numbers and fixed-shape arrays only, the same keys at every step.
+
+        ``individual_reward``; ``action_mask`` (discrete actions, unless the observation carries
+        it); ``context_phase_index`` (tasks with in-episode phases); ``masked_action_replaced``
+        (``masked_actions="noop"``); and ``cmarl_episode_<stat>`` for every episode statistic,
+        the episode so far (final at its last step).
+        """
         eng = self.engine
         individual = eng.individual_rewards()[0]
-        masks = eng.action_masks()[0] if self.task.continuous_shape is None else None
-        phase = eng.context_phase(0)
-        episode = eng.episode_info(0) if final else None
+        masks = eng.action_masks()[0] if self.task.continuous_shape is None and not self.action_mask_in_obs else None
+        phase = eng.context_phase_index(0)
+        shared: dict[str, Any] = {EPISODE_PREFIX + k: v for k, v in eng.episode_info(0).items()}
+        if phase is not None:
+            shared["context_phase_index"] = phase
+        replaced = eng.replaced[0] if eng.masked_actions == "noop" else None
         infos = {}
         for i, a in enumerate(self.possible_agents):
-            info: dict[str, Any] = {"context_id": eng.context_ids[0], "individual_reward": float(individual[i])}
+            info: dict[str, Any] = {"individual_reward": float(individual[i])}
             if masks is not None:
                 info["action_mask"] = masks[i]
-            if phase is not None:
-                info["context_phase"] = phase
-            if episode is not None:
-                info["episode"] = dict(episode)
+            if replaced is not None:
+                info["masked_action_replaced"] = int(replaced[i])
+            info.update(shared)
             infos[a] = info
         return infos
 

@@ -19,6 +19,22 @@ from cmarl_envs.core.context import ContextSampler, Selector
 from cmarl_envs.core.task import BatchedTask
 
 _RESERVED_CONTEXT_KEYS = ("agent_to_entity",)
+MASKED_ACTION_POLICIES = ("raise", "noop")
+
+EPISODE_KEY = "cmarl_episode"
+"""Our episode statistics' key: ``info["cmarl_episode"]`` in the joint view and the vector env
+(a dict; Gymnasium's and SB3's ``episode`` key stays theirs)."""
+EPISODE_PREFIX = EPISODE_KEY + "_"
+"""Per-agent infos carry each statistic flat, ``infos[agent]["cmarl_episode_<stat>"]``."""
+
+
+def episode_stats(info: Mapping[str, Any]) -> dict[str, Any]:
+    """The episode statistics in one agent's (flat) infos, as ``{stat: value}``.
+
+    :param info: ``infos[agent]`` of a cmarl ParallelEnv.
+    :return: e.g. ``{"return": ..., "length": ..., "success": ...}``; empty when there are none.
+    """
+    return {k[len(EPISODE_PREFIX) :]: v for k, v in info.items() if k.startswith(EPISODE_PREFIX)}
 
 
 class ContextualBatch:
@@ -32,6 +48,10 @@ class ContextualBatch:
     :param obs_context_features: features appended to every observation.
     :param permute_agents: shuffle which entity stands behind each agent name per episode.
     :param max_cycles: time limit in steps; reaching it truncates.
+    :param masked_actions: what a masked action does: ``"raise"`` (default) rejects it with a
+        ``ValueError``; ``"noop"`` replaces it by the agent's first legal action (the no-op or
+        stop action where the task has one) and counts it in :attr:`replaced` and the episode's
+        ``masked_actions_replaced`` statistic.
     """
 
     def __init__(
@@ -45,7 +65,11 @@ class ContextualBatch:
         obs_context_features: Sequence[str] | None = None,
         permute_agents: bool = True,
         max_cycles: int | None = None,
+        masked_actions: str = "raise",
     ) -> None:
+        if masked_actions not in MASKED_ACTION_POLICIES:
+            raise ValueError(f"masked_actions={masked_actions!r}: expected one of {list(MASKED_ACTION_POLICIES)}")
+        self.masked_actions = masked_actions
         self.task = task
         B, n = task.num_envs, task.n_agents
         self.num_envs, self.n_agents, self.n_actions = B, n, task.n_actions
@@ -92,6 +116,8 @@ class ContextualBatch:
         self.terminated = np.zeros(B, bool)
         self.truncated = np.zeros(B, bool)
         self.reward = np.zeros(B, np.float64)
+        self.replaced = np.zeros((B, n), np.int64)  # masked actions replaced at the last step (noop policy)
+        self.replaced_total = np.zeros(B, np.int64)
         self._has_mask = task.has_action_mask()
         self._rows = np.arange(B)[:, None]
         self._agent_cols = np.arange(n)[None, :]
@@ -130,6 +156,8 @@ class ContextualBatch:
         self.steps[env_ids] = 0
         self.returns[env_ids] = 0.0
         self.reward[env_ids] = 0.0
+        self.replaced[env_ids] = 0
+        self.replaced_total[env_ids] = 0
         self.done[env_ids] = False
         self.terminated[env_ids] = False
         self.truncated[env_ids] = False
@@ -189,7 +217,7 @@ class ContextualBatch:
         Episodes already done are stepped too (their results are ignored): a vector env
         resets them right after.
         """
-        self.check_actions(actions)
+        actions = self.check_actions(actions)
         entity_actions = np.empty_like(actions)
         entity_actions[self._rows, self.agent_to_entity] = actions
         self.task.step(entity_actions)
@@ -202,8 +230,9 @@ class ContextualBatch:
         self.truncated = live & ~self.terminated & (self.steps >= self.max_cycles)
         self.done |= self.terminated | self.truncated
 
-    def check_actions(self, actions: NDArray[Any], env_ids: NDArray[np.bool_] | None = None) -> None:
-        """Raise ``ValueError`` naming the agent for an action outside its space or masked."""
+    def check_actions(self, actions: NDArray[Any], env_ids: NDArray[np.bool_] | None = None) -> NDArray[Any]:
+        """Raise ``ValueError`` naming the agent for an action outside its space, or masked under
+        ``masked_actions="raise"``; return the actions, masked ones replaced under ``"noop"``."""
         live = ~self.done if env_ids is None else env_ids
         task = self.task
         if task.continuous_shape is not None:
@@ -218,7 +247,7 @@ class ContextualBatch:
                     self._where(b, i)
                     + f"action {actions[b, i].tolist()} is outside Box(-1, 1, {task.continuous_shape})"
                 )
-            return
+            return actions
         if actions.shape != (self.num_envs, self.n_agents):
             raise ValueError(f"actions have shape {actions.shape}, expected {(self.num_envs, self.n_agents)}")
         if actions.dtype.kind not in "iu" and not np.issubdtype(actions.dtype, np.integer):
@@ -228,15 +257,25 @@ class ContextualBatch:
             b, i = np.argwhere(bad)[0]
             raise ValueError(self._where(b, i) + f"action {int(actions[b, i])} is outside Discrete({self.n_actions})")
         if not self._has_mask:
-            return
+            return actions
         masks = self.action_masks()
         safe = np.minimum(np.maximum(actions, 0), self.n_actions - 1)
         allowed = masks[self._rows, self._agent_cols, safe].astype(bool)  # the mask entry of each action
         forbidden = ~allowed & live[:, None]
+        if self.masked_actions == "noop":
+            self.replaced = forbidden.astype(np.int64)
+            if not forbidden.any():
+                return actions
+            self.replaced_total += self.replaced.sum(axis=1)
+            return np.where(forbidden, masks.argmax(axis=2), actions)  # argmax: the first legal action
         if forbidden.any():
             b, i = np.argwhere(forbidden)[0]
             ok = np.flatnonzero(masks[b, i]).tolist()
-            raise ValueError(self._where(b, i) + f"action {int(actions[b, i])} is masked out; allowed actions are {ok}")
+            raise ValueError(
+                self._where(b, i) + f"action {int(actions[b, i])} is masked out; allowed actions are {ok} "
+                '(or build the env with masked_actions="noop")'
+            )
+        return actions
 
     def _where(self, b: int, i: int) -> str:
         env = f"env {b}, " if self.num_envs > 1 else ""
@@ -269,6 +308,13 @@ class ContextualBatch:
         """``[B, n]`` per-agent shaping terms by agent name."""
         return self.task.by_agent(self.task.individual_reward())
 
+    def context_phase_index(self, b: int) -> int | None:
+        """Index in ``context["schedule"]`` of the phase in force in episode ``b``, if the task has phases."""
+        schedule = self.schedules[b]
+        if schedule is None:
+            return None
+        return max(k for k, phase in enumerate(schedule) if k == 0 or self.steps[b] >= phase["start"])
+
     def context_phase(self, b: int) -> str | None:
         """Name of the schedule phase in force in episode ``b``, if the task has phases."""
         schedule = self.schedules[b]
@@ -288,7 +334,9 @@ class ContextualBatch:
         return labels
 
     def episode_info(self, b: int) -> dict[str, Any]:
-        """The ``episode`` statistics of episode ``b`` (meaningful once it is done)."""
+        """The statistics of episode ``b`` so far (final once it is done): return, length, the task's."""
         stats = {"return": float(self.returns[b]), "length": int(self.steps[b])}
         stats.update(self.task.episode_stats(b))
+        if self.masked_actions == "noop":
+            stats["masked_actions_replaced"] = int(self.replaced_total[b])
         return stats

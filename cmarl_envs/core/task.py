@@ -101,7 +101,7 @@ class BatchedTask(ABC):
         return np.ones((self.num_envs, self.n_agents, self.n_actions), dtype=np.int8)
 
     def episode_stats(self, b: int) -> dict[str, Any]:
-        """Task statistics of episode ``b`` for ``infos[agent]["episode"]``."""
+        """Task statistics of episode ``b`` so far (``infos[agent]["cmarl_episode_<stat>"]``)."""
         return {}
 
     def sample_context(

@@ -20,7 +20,7 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from cmarl_envs.core.checks import check_int, check_optional_mapping, check_seed, is_integer, shown
-from cmarl_envs.core.engine import ContextualBatch
+from cmarl_envs.core.engine import EPISODE_KEY, ContextualBatch
 from cmarl_envs.core.task import BatchedTask
 
 
@@ -49,7 +49,12 @@ class BatchedJointVectorEnv(VectorEnv):
     :param num_envs: B.
     :param render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns B frames).
     :param kwargs: the env arguments of :class:`~cmarl_envs.core.base.CMARLParallelEnv`
-        (contexts, permutation, ``max_cycles``) and the task's own.
+        (contexts, permutation, ``max_cycles``, ``masked_actions``) and the task's own.
+
+    ``info`` of a step: ``individual_reward`` ``[B, n]``; where episodes ended,
+    ``cmarl_episode`` (one ``[B]`` array per statistic) with its ``_cmarl_episode`` flags and
+    their ``context``; ``context_id`` ``[B]``; ``masked_action_replaced`` ``[B, n]`` under
+    ``masked_actions="noop"``.
     """
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"]}
@@ -65,6 +70,7 @@ class BatchedJointVectorEnv(VectorEnv):
             "obs_context_features",
             "permute_agents",
             "max_cycles",
+            "masked_actions",
         )
         num_envs = check_int("num_envs", num_envs, low=1)
         engine_kwargs = {k: kwargs.pop(k) for k in engine_keys if k in kwargs}
@@ -147,12 +153,14 @@ class BatchedJointVectorEnv(VectorEnv):
         eng.step(actions)
         reward, terminated, truncated = eng.reward.copy(), eng.terminated.copy(), eng.truncated.copy()
         info: dict[str, Any] = {"individual_reward": eng.individual_rewards()}
+        if eng.masked_actions == "noop":
+            info["masked_action_replaced"] = eng.replaced.copy()  # [B, n]
         ended = np.flatnonzero(terminated | truncated)
         if ended.size:
-            info["episode"] = self._stack([eng.episode_info(b) for b in ended], ended)
-            info["_episode"] = self._flags(ended)
+            info[EPISODE_KEY] = self._stack([eng.episode_info(b) for b in ended], ended)
+            info["_" + EPISODE_KEY] = self._flags(ended)
             info["context"] = self._objects([eng.contexts[b] for b in ended], ended)
-            info["_context"] = info["_episode"]
+            info["_context"] = info["_" + EPISODE_KEY]
         restart = np.flatnonzero(self._autoreset)
         if restart.size:
             eng.reset(restart)

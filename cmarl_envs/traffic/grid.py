@@ -83,7 +83,7 @@ Generated demand:
 SUMO's ``--seed`` and the arrival draws both come from a hash of the context, so an
 episode is a pure function of its context and the actions (and ``reset(seed=s)`` fixes
 the context). ``env.context["schedule"]`` lists the morning and evening phases in steps;
-``infos[agent]["context_phase"]`` names the one in force.
+``env.context_phase`` names the one in force and ``infos[agent]["context_phase_index"]`` gives its index.
 
 With a route file: one feature, ``sumo_seed`` (integer; default 23423, SUMO's own; train
 [0, 99999], test [100000, 2147483646]), passed to SUMO as ``--seed``; no schedule.
@@ -100,7 +100,7 @@ With a route file: one feature, ``sumo_seed`` (integer; default 23423, SUMO's ow
 :class:`~cmarl_envs.core.base.CMARLParallelEnv`.
 
 ## Episode statistics
-``infos[agent]["episode"]`` and ``env.metrics()`` add the metrics of
+``infos[agent]["cmarl_episode_<metric>"]`` and ``env.metrics()`` add the metrics of
 :mod:`cmarl_envs.traffic.metrics` (mean queue, mean delay, mean travel time, vehicles
 still in the network, teleports, ...).
 

@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
 from cmarl_envs.core.checks import check_seed
+from cmarl_envs.core.engine import EPISODE_KEY, episode_stats
 from cmarl_envs.core.vector import joint_action_space, joint_observation_space
 
 
@@ -29,6 +30,11 @@ class JointAgentEnv(gym.Env):
     read from ``infos[agent]["action_mask"]`` or the observation, and the state from
     ``state()`` (the agents' observations concatenated when the env has none).
     Agents that leave early are zero-padded with all actions allowed.
+
+    ``info`` of a step: ``context_id``, ``individual_reward`` ``[n]`` and, at the episode's
+    end, ``cmarl_episode`` (the ``cmarl_episode_<stat>`` entries of the agents' infos, as
+    ``{stat: value}``) and the episode's ``context``. Gymnasium's and SB3's ``episode`` key is
+    left to their own statistics wrappers.
 
     :param env: the parallel env.
     """
@@ -93,14 +99,16 @@ class JointAgentEnv(gym.Env):
         truncated = not terminated and bool(truncs) and all(truncs.values())
         first = infos.get(self.agents[0], {})
         info: dict[str, Any] = {}
-        if "context_id" in first:
-            info["context_id"] = first["context_id"]
-        if "individual_reward" in first:
-            info["individual_reward"] = np.array([infos.get(a, {}).get("individual_reward", 0.0) for a in self.agents])
-        if "context_phase" in first:
-            info["context_phase"] = first["context_phase"]
-        if "episode" in first:
-            info["episode"] = first["episode"]
+        if hasattr(self.env, "context_id"):
+            info["context_id"] = self.env.context_id
+        for key in ("individual_reward", "masked_action_replaced"):
+            if key in first:
+                info[key] = np.array([infos.get(a, {}).get(key, 0) for a in self.agents])
+        if "context_phase_index" in first:
+            info["context_phase_index"] = first["context_phase_index"]
+        stats = episode_stats(first)
+        if (terminated or truncated) and stats:
+            info[EPISODE_KEY] = stats
             info.update(self._context_info())
         return self._joint(obs, infos), reward, terminated, truncated, info
 

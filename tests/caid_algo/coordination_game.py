@@ -73,7 +73,8 @@ class CoordinationGame(ParallelEnv):
         obs, infos = self._obs(), self._infos()
         if term or trunc:
             for a in self.agents:
-                infos[a]["episode"] = {"return": self._return, "length": self.t, "success": float(success)}
+                stats = {"return": self._return, "length": self.t, "success": float(success)}
+                infos[a].update({f"cmarl_episode_{k}": v for k, v in stats.items()})  # cmarl's flat layout
         rewards = {a: r for a in self.agents}
         terms = {a: term for a in self.agents}
         truncs = {a: trunc for a in self.agents}

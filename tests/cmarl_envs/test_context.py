@@ -207,10 +207,10 @@ def test_in_episode_schedule_switches_the_phase():
     env = MaskedLineEnv()
     _, infos = env.reset(seed=0, options={"context": {"switch": 3}})
     assert env.context["schedule"] == [{"name": "morning", "start": 0}, {"name": "evening", "start": 3}]
-    phases = [infos["agent_0"]["context_phase"]]
+    phases = [env.context_phase]
     for _ in range(5):
         _, _, _, _, infos = env.step({a: 0 for a in env.agents})
-        phases.append(infos["agent_0"]["context_phase"])
+        phases.append(env.context_phase)
     assert phases == ["morning"] * 3 + ["evening"] * 3
 
 

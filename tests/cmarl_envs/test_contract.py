@@ -12,6 +12,7 @@ from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
 import cmarl_envs
+from cmarl_envs.core.engine import episode_stats
 from cmarl_envs.core.registry import NATIVE_VECTOR_FAMILIES, family, gym_id, task_module
 from cmarl_envs.core.vector import BatchedJointVectorEnv
 
@@ -72,7 +73,6 @@ def test_infos_spaces_rewards_and_endings(name):
             mask = infos[a]["action_mask"]
             assert mask.dtype == np.int8 and mask.shape == (env.n_actions,)
             assert obs[a].dtype == np.float32 and space.contains(obs[a])
-            assert infos[a]["context_id"] == env.context_id
         assert env.state_space.contains(env.state())
         obs, rew, term, trunc, infos = env.step(
             {a: legal(infos[a]["action_mask"], int(rng.integers(env.n_actions))) for a in env.agents}
@@ -85,7 +85,7 @@ def test_infos_spaces_rewards_and_endings(name):
     assert not (any(term.values()) and any(trunc.values())), "a termination is never also a truncation"
     if all(trunc.values()):
         assert env.num_steps == env.max_cycles
-    episode = infos[env.possible_agents[0]]["episode"]
+    episode = episode_stats(infos[env.possible_agents[0]])
     assert episode["length"] == env.num_steps
     assert episode["return"] == pytest.approx(env.metrics()["return"])
     json.dumps(env.context)

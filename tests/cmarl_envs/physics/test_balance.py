@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import cmarl_envs
+from cmarl_envs.core.engine import episode_stats
 from cmarl_envs.physics.balance import FALL_REWARD, SHAPING_FACTOR
 
 RIGHT, UP, STAY = 6, 2, 0
@@ -35,7 +36,7 @@ def test_line_and_package_fall_when_nobody_holds_them():
         if term["agent_0"]:
             break
     assert term["agent_0"] and not trunc["agent_0"]
-    assert infos["agent_0"]["episode"]["fell"] and not infos["agent_0"]["episode"]["success"]
+    assert episode_stats(infos["agent_0"])["fell"] and not episode_stats(infos["agent_0"])["success"]
     assert rew["agent_0"] < FALL_REWARD + 1.0  # the fall penalty dominates the last step
 
 
@@ -45,7 +46,7 @@ def test_agents_that_stay_put_keep_the_package_up():
     for _ in range(50):
         _, _, term, trunc, infos = env.step({a: STAY for a in env.agents})
     assert trunc["agent_0"] and not term["agent_0"]
-    assert not infos["agent_0"]["episode"]["fell"]
+    assert not episode_stats(infos["agent_0"])["fell"]
 
 
 def test_package_reaching_the_goal_terminates_with_success():
@@ -56,7 +57,7 @@ def test_package_reaching_the_goal_terminates_with_success():
         _, _, term, _, infos = env.step({a: UP for a in env.agents})
         if term["agent_0"]:
             break
-    assert term["agent_0"] and infos["agent_0"]["episode"]["success"]
+    assert term["agent_0"] and episode_stats(infos["agent_0"])["success"]
 
 
 def test_reward_is_the_shaped_package_goal_distance():

@@ -7,6 +7,7 @@ import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import cmarl_envs
+from cmarl_envs.core.engine import episode_stats
 from cmarl_envs.physics.dispersion import AGENT_RADIUS
 
 FOOD = {"food_x": [0.6, -0.5, -0.7, 0.3], "food_y": [0.5, 0.6, -0.4, -0.7]}
@@ -81,7 +82,7 @@ def test_greedy_agents_eat_every_food_once_and_terminate():
             break
     assert term["agent_0"] and not trunc["agent_0"] and not env.agents
     assert total == 4.0 and sorted(eaten_at) == [0, 1, 2, 3]
-    episode = infos["agent_0"]["episode"]
+    episode = episode_stats(infos["agent_0"])
     assert episode["return"] == 4.0 and episode["success"] and episode["food_eaten"] == 4
     assert episode["length"] == t + 1 < 100
 

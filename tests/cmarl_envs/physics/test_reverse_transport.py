@@ -10,6 +10,7 @@ import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import cmarl_envs
+from cmarl_envs.core.engine import episode_stats
 from cmarl_envs.physics.reverse_transport import AGENT_RADIUS, GOAL_RADIUS, ReverseTransportEnv
 
 N = 4
@@ -95,7 +96,7 @@ def test_scripted_push_reaches_goal_and_terminates() -> None:
     assert out["steps"] < 100
     assert out["rewards"][-1] == 0.0  # the step that reaches the goal pays no shaping
     assert (out["rewards"][:-1] >= 0).all() and (out["rewards"][5:-1] > 0).all()  # closer at every push
-    assert out["infos"]["agent_0"]["episode"]["success"] is True
+    assert episode_stats(out["infos"]["agent_0"])["success"] is True
     # The shaping adds up to 100 x the distance covered until the step before the goal.
     last_distance = np.linalg.norm(out["obs"][-2][8:10])
     assert out["rewards"].sum() == pytest.approx(100 * (0.5 - last_distance), abs=1e-4)

@@ -10,6 +10,7 @@ import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import cmarl_envs
+from cmarl_envs.core.engine import episode_stats
 from cmarl_envs.physics._pymunk import COLLISION_SLOP
 from cmarl_envs.physics.wheel import AGENT_RADIUS, WheelEnv
 
@@ -169,7 +170,7 @@ def test_never_terminates() -> None:
         _, _, term, trunc, infos = env.step({a: 4 for a in env.agents})
         assert not any(term.values())
         assert all(trunc.values()) is (step == 100)
-    assert set(infos["agent_0"]["episode"]) >= {"return", "length", "mean_speed_error"}
+    assert set(episode_stats(infos["agent_0"])) >= {"return", "length", "mean_speed_error"}
 
 
 # Each feature with two values; the run must differ in the listed quantity.

@@ -8,7 +8,7 @@ import pytest
 from envtools import legal_joint
 
 import cmarl_envs
-from cmarl_envs.core.engine import ContextualBatch
+from cmarl_envs.core.engine import ContextualBatch, episode_stats
 from cmarl_envs.core.registry import gym_id
 from cmarl_envs.skirmish import scenarios
 from cmarl_envs.skirmish.env import SkirmishTask
@@ -136,7 +136,7 @@ def test_episode_statistics_and_return_scale():
         actions = env.task.heuristic_policy()[0]
         _, rew, term, trunc, infos = env.step({a: int(actions[i]) for i, a in enumerate(env.agents)})
         total += rew["agent_0"]
-    ep = infos["agent_0"]["episode"]
+    ep = episode_stats(infos["agent_0"])
     assert set(ep) >= {"battle_won", "allies_left", "enemies_left", "return", "length"}
     assert ep["return"] == pytest.approx(total) and 0 <= total <= 20.0 + 1e-9
     if ep["battle_won"]:

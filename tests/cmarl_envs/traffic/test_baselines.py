@@ -9,6 +9,7 @@ pytest.importorskip("libsumo")
 pytest.importorskip("traci")
 
 import cmarl_envs  # noqa: E402
+from cmarl_envs.core.engine import episode_stats
 from cmarl_envs.traffic import grid_v0  # noqa: E402
 from cmarl_envs.traffic.baselines import FixedTimeController, MaxPressureController, RandomController  # noqa: E402
 
@@ -26,7 +27,7 @@ def _run(env, ctrl, seed=0, context=None):
             assert infos[a]["action_mask"][x], "controllers only pick allowed actions"
         obs, _, _, _, infos = env.step(actions)
         greens.append(env.task.green.copy())
-    return infos["agent_0"]["episode"], np.array(greens)
+    return episode_stats(infos["agent_0"]), np.array(greens)
 
 
 def test_fixed_time_cycles_every_green_time():

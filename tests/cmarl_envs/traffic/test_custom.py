@@ -9,6 +9,7 @@ pytest.importorskip("libsumo")
 pytest.importorskip("traci")
 
 import cmarl_envs  # noqa: E402
+from cmarl_envs.core.engine import episode_stats
 from cmarl_envs.traffic import grid_v0  # noqa: E402
 from cmarl_envs.traffic.grid import VEHICLE_SPACE  # noqa: E402
 
@@ -45,14 +46,15 @@ def test_route_file_context_is_only_the_sumo_seed(custom_net):
     assert [f.name for f in env.get_context_features()] == ["sumo_seed"]
     _, infos = env.reset(seed=3)
     ctx = env.context
-    assert set(ctx) == {"sumo_seed", "agent_to_entity"} and "context_phase" not in infos["agent_0"]
+    assert set(ctx) == {"sumo_seed", "agent_to_entity"} and env.context_phase is None
+    assert "context_phase_index" not in infos["agent_0"]
     assert env.task.seed == ctx["sumo_seed"] and 0 <= ctx["sumo_seed"] <= 99_999
 
     def run(seed_value):
         env.reset(options={"context": {"sumo_seed": seed_value, "agent_to_entity": [0, 1]}})
         while env.agents:
             _, _, _, _, infos = env.step({a: 0 for a in env.agents})
-        return infos["agent_0"]["episode"]
+        return episode_stats(infos["agent_0"])
 
     first = run(7)
     assert first["departed"] > 20 and run(7) == first
@@ -76,7 +78,7 @@ def test_begin_time_starts_the_episode_where_the_demand_starts(custom_net, tmp_p
             _, _, _, _, infos = env.step({a: 0 for a in env.agents})
             clocks.append(env.state()[-1])
         env.close()
-        return infos["agent_0"]["episode"], clocks, env.task.time
+        return episode_stats(infos["agent_0"]), clocks, env.task.time
 
     at_zero, _, _ = run()
     assert at_zero["departed"] == 0  # 100 s from t = 0: the late demand never starts
@@ -100,7 +102,7 @@ def test_route_file_on_the_generated_grid(custom_net, tmp_path):
     env.reset(seed=0)
     while env.agents:
         _, _, _, _, infos = env.step({a: 0 for a in env.agents})
-    assert infos["agent_0"]["episode"]["departed"] > 20
+    assert episode_stats(infos["agent_0"])["departed"] > 20
     env.close()
 
 

@@ -13,6 +13,7 @@ pytest.importorskip("traci")
 from sumo_procs import sumo_children
 
 import cmarl_envs  # noqa: E402
+from cmarl_envs.core.engine import episode_stats
 from cmarl_envs.traffic import _sumo  # noqa: E402
 from cmarl_envs.traffic.demand import grid_routes  # noqa: E402
 from cmarl_envs.traffic.networks import grid_network  # noqa: E402
@@ -124,7 +125,7 @@ def test_morning_evening_switch_moves_flow_to_the_other_axis():
     while env.agents:  # alternate the greens every 20 s, as a fixed-time plan
         _, _, _, _, infos = env.step({a: env.num_steps // 4 % 2 for a in env.agents})
         veh = env.task.sim.lane_counts()[0][: len(env.task.all_lanes)]  # incoming lanes come first
-        phase = infos["agent_0"]["context_phase"]
+        phase = env.context_phase
         phases.append(phase)
         flows[phase].append((veh[ns_lane].sum(), veh[~ns_lane].sum()))
     assert phases[:59] == ["morning"] * 59 and phases[-1] == "evening"
@@ -140,7 +141,7 @@ def _episode_metrics(backend: str, seed: int = 4, steps: int = 60):
     rng = np.random.default_rng(0)
     while env.agents:
         _, _, _, _, infos = env.step({a: int(rng.choice(np.flatnonzero(infos[a]["action_mask"]))) for a in env.agents})
-    out = infos["agent_0"]["episode"]
+    out = episode_stats(infos["agent_0"])
     assert out == env.metrics()
     env.close()
     return out
@@ -260,7 +261,7 @@ def test_async_vector_env_matches_envs_run_one_after_another():
             obs, rew, _, trunc, info = vec.step(_fixed_actions(obs["action_mask"], t))
             parallel_rewards.append(rew)
         assert trunc.all()
-        parallel_metrics = {k: info["episode"][k] for k in ("mean_queue", "departed", "mean_travel_time")}
+        parallel_metrics = {k: info["cmarl_episode"][k] for k in ("mean_queue", "departed", "mean_travel_time")}
         assert (parallel_metrics["departed"] > 0).all() and (parallel_metrics["mean_travel_time"] > 0).all()
     finally:
         vec.close()
@@ -270,7 +271,7 @@ def test_async_vector_env_matches_envs_run_one_after_another():
         for t in range(steps):
             obs, rew, _, _, info = env.step(_fixed_actions(obs["action_mask"], t))
             assert rew == parallel_rewards[t][i]
-        assert {k: info["episode"][k] for k in parallel_metrics} == {k: v[i] for k, v in parallel_metrics.items()}
+        assert {k: info["cmarl_episode"][k] for k in parallel_metrics} == {k: v[i] for k, v in parallel_metrics.items()}
         env.close()
 
 
@@ -308,6 +309,6 @@ def test_turn_lanes_give_protected_lefts(tmp_path, monkeypatch, turn_lane_length
     obs, infos = env.reset(seed=0, options={"context": {**BASE, "left_turn": 0.3}})
     while env.agents:
         obs, _, _, _, infos = env.step(ctrl(obs, infos))
-    stats = infos["agent_0"]["episode"]
+    stats = episode_stats(infos["agent_0"])
     assert stats["finished_trips"] > 50 and stats["teleports"] == 0
     env.close()
