@@ -7,7 +7,7 @@ PYTHON ?= python3
 # CI pins the CPU build that lies on its machine; elsewhere pip picks your usual torch.
 TORCH_SPEC ?= torch>=2.2
 # ray: tests/caid_algo/test_sweep.py runs sweeps on a local Ray; docs: tests/test_docs_site.py builds the site
-EXTRAS ?= dev,bench,ray,docs
+EXTRAS ?= dev,bench,ray,docs,interop
 PY := $(VENV)/bin/python
 
 .PHONY: demo gifs test lint bench clean

@@ -1,4 +1,4 @@
-"""PPO with parameter sharing on a cmarl physics task: PettingZoo's own SB3 recipe.
+"""PPO with parameter sharing on a cmarl task: PettingZoo's own SB3 recipe.
 
 The baseline a researcher reaches for first (PettingZoo's SB3 tutorials,
 ``tutorials/SB3/*/sb3_*_vector.py``): SuperSuit turns the ParallelEnv into a vector env in
@@ -16,10 +16,17 @@ seed ``seed + i``. That reset matters: ``concat_vec_envs_v1`` makes its copies b
 ``cloudpickle`` round trip of one env, so unseeded copies would share its random
 generator state and draw the same contexts.
 
+SB3's ``MlpPolicy`` samples without action masks, so the envs are built with
+``masked_actions="noop"`` (the default of ``--masked-actions`` here): on the masked families
+(skirmish, traffic) a masked action is replaced by the agent's first legal action and
+counted in ``infos[agent]["masked_action_replaced"]``; physics tasks mask nothing.
+``VecMonitor``'s ``episode`` statistics sit beside ours (``cmarl_episode_<stat>``).
+
 Usage::
 
     python examples/sb3_ppo_supersuit.py --task balance --timesteps 200000
     python examples/sb3_ppo_supersuit.py --task dispersion --continuous
+    python examples/sb3_ppo_supersuit.py --task protoss_5_vs_5 --timesteps 100000
 """
 
 from __future__ import annotations
@@ -46,16 +53,17 @@ Policy = Callable[[np.ndarray], np.ndarray]  # [n_agents, obs_dim] -> [n_agents]
 def make_vec_env(task: str, n_envs: int, seed: int, *, num_cpus: int = 0, **env_kwargs: Any) -> VecMonitor:
     """``n_envs`` copies of ``task`` as one SB3 vector env of ``n_envs * n_agents`` agent slots.
 
-    :param task: the physics task.
+    :param task: the task (any family).
     :param n_envs: episodes stepped side by side.
     :param seed: copy ``i`` is reset with ``seed + i``.
     :param num_cpus: SuperSuit worker processes (0: all in this process). With more than
         one, SuperSuit gives process ``p`` seed ``seed + p`` and its env ``j`` ``seed + p + j``,
         so seeds overlap across processes.
-    :param env_kwargs: arguments of the env (``continuous_actions``, ``max_cycles``, ...).
+    :param env_kwargs: arguments of the env (``continuous_actions``, ``max_cycles``,
+        ``masked_actions``, ...); ``masked_actions`` defaults to ``"noop"`` here.
     :return: the vector env, wrapped in ``VecMonitor``.
     """
-    env = cmarl_envs.make(task, **env_kwargs)
+    env = cmarl_envs.make(task, **{"masked_actions": "noop", **env_kwargs})
     venv = ss.pettingzoo_env_to_vec_env_v1(env)  # one vector slot per agent
     venv = ss.concat_vec_envs_v1(venv, n_envs, num_cpus=num_cpus, base_class="stable_baselines3")
     venv.venv.reset(seed=seed)  # cmarl: copy i gets seed + i; SB3's own seed path stops at SuperSuit
@@ -83,7 +91,7 @@ def evaluate(task: str, policy: Policy | None, episodes: int, seed: int, **env_k
     :param policy: maps the stacked observations to one action per agent; ``None`` samples
         each agent's action space (seeded).
     """
-    env = cmarl_envs.make(task, **env_kwargs)
+    env = cmarl_envs.make(task, **{"masked_actions": "noop", **env_kwargs})
     returns = []
     for k in range(episodes):
         obs, _ = env.reset(seed=seed + k)
@@ -114,13 +122,19 @@ def model_policy(model: PPO) -> Policy:
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description="PPO with parameter sharing (SuperSuit + SB3) on a cmarl physics task")
+    p = argparse.ArgumentParser(description="PPO with parameter sharing (SuperSuit + SB3) on a cmarl task")
     p.add_argument("--task", default="balance", choices=cmarl_envs.list_envs())
     p.add_argument("--timesteps", type=int, default=200_000, help="agent-steps of training (default 200000)")
     p.add_argument("--n-envs", type=int, default=8, help="env copies (default 8)")
     p.add_argument("--num-cpus", type=int, default=0, help="SuperSuit worker processes (default 0: in process)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--continuous", action="store_true", help="Box(-1, 1, (2,)) actions instead of Discrete(9)")
+    p.add_argument("--continuous", action="store_true", help="physics: Box(-1, 1, (2,)) actions, not Discrete(9)")
+    p.add_argument(
+        "--masked-actions",
+        default="noop",
+        choices=["noop", "raise"],
+        help="what a masked action does (default noop: the first legal action; raise: an error)",
+    )
     p.add_argument("--eval-episodes", type=int, default=10)
     p.add_argument("--out", type=Path, default=None, help="where to save the model (default outputs/ppo_<task>.zip)")
     args = p.parse_args(argv)
@@ -131,7 +145,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    env_kwargs = {"continuous_actions": args.continuous}
+    env_kwargs: dict[str, Any] = {"masked_actions": args.masked_actions}
+    if args.continuous:
+        env_kwargs["continuous_actions"] = True
     venv = make_vec_env(args.task, args.n_envs, args.seed, num_cpus=args.num_cpus, **env_kwargs)
     model = build_model(venv, args.seed, verbose=1)
     start = time.perf_counter()
