@@ -322,6 +322,8 @@ class ValueDecomposition:
         """Greedy episodes on ``env``, else on a fresh copy of a training env given by id, else on the training env.
 
         Evaluating on the training env itself interrupts its episodes: the next :meth:`learn` restarts them.
+        An env passed here is reset but not closed (evaluate closes only the copies it builds from an id or
+        a factory), so one evaluation env can serve many calls.
 
         :param n_episodes: episodes to average over, an integer >= 1.
         :param env: where to evaluate (any form the constructor takes).
@@ -355,7 +357,9 @@ class ValueDecomposition:
             obs = runner.obs
             returns += [float(e.rewards.sum()) for e in done]
             stats += infos
-        if venv is not self.env:
+        # close only what evaluate built itself (from an id or a factory); an env the caller passed stays theirs
+        passed_in = isinstance(source, VectorEnv | ParallelEnv | gym.Env)
+        if venv is not self.env and not passed_in:
             venv.close()
         out = {"return_mean": float(np.mean(returns[:n_episodes]))}
         for k in stats[0] if stats else {}:
