@@ -258,7 +258,8 @@ def report(results: Path, docs: Path, planned: int = 3) -> None:
         for task, cells in tasks.items():
             budgets = sorted({r["budget"] for rs in cells.values() for r in rs if r["budget"]})
             env_id = next(iter(cells.values()))[0]["env_id"]
-            lines += [f"### {task}", "", f"`{env_id}`, {', '.join(f'{b:,}' for b in budgets)} env steps.", ""]
+            budget = f"{', '.join(f'{b:,}' for b in budgets)} env steps" if budgets else "no trained run yet"
+            lines += [f"### {task}", "", f"`{env_id}`, {budget}.", ""]
             lines += task_table(cells, metrics_of[task]) + [""]
     everything = {t: c for g, ts in groups.items() if g != "pilot" for t, c in ts.items()}
     lines += ["## Across tasks: CAID against QMIX", "", *aggregate_table(everything), ""]
