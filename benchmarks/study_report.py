@@ -203,6 +203,32 @@ def progress_table(runs: list[Run], planned: int) -> list[str]:
     return lines
 
 
+def tsne_section(docs: Path) -> list[str]:
+    """The paper's Fig. 6 as ``benchmarks/study_tsne.py`` left it (picture and measures), if it has run."""
+    summary = docs / "results_tsne.json"
+    if not summary.exists():
+        return []
+    t = json.loads(summary.read_text())
+    agree = t["neighbour_agreement"]
+    return [
+        "## The paper's Fig. 6: what CAID's identities follow",
+        "",
+        f"`python benchmarks/study_tsne.py --model {Path(t['model']).parent.name}/final.zip`: {t['states']:,} "
+        'states of greedy play on `"train"` contexts, coloured by the Lehmer code of the permutation the '
+        "decoder assigns (greedy).",
+        "",
+        "![t-SNE of contextual and raw states](results_tsne.png)",
+        "",
+        "| measure | value | chance |",
+        "|---|---|---|",
+        f"| permutations used | {t['permutations_used']} (most common: {t['most_common_permutation_share']:.0%}) | |",
+        *(f"| neighbour agreement, {k} | {v:.3f} | {t['chance_agreement']:.3f} |" for k, v in agree.items()),
+        f"| identity follows body | {t['identity_follows_body']:.3f} | {t['identity_follows_body_chance']:.3f} |",
+        f"| NMI(agent-to-body, agent-to-identity) | {t['nmi_agent_to_body_vs_agent_to_identity']:.3f} | 0 |",
+        "",
+    ]
+
+
 def report(results: Path, docs: Path, planned: int = 3) -> None:
     import matplotlib
 
@@ -264,6 +290,7 @@ def report(results: Path, docs: Path, planned: int = 3) -> None:
     everything = {t: c for g, ts in groups.items() if g != "pilot" for t, c in ts.items()}
     lines += ["## Across tasks: CAID against QMIX", "", *aggregate_table(everything), ""]
     lines += ["## Skirmish calibration against SMACv2", "", *calibration_table(everything), ""]
+    lines += tsne_section(docs)
     if NOTES.exists():
         lines += [NOTES.read_text()]
     (docs / "results.md").write_text("\n".join(lines) + "\n")
