@@ -49,6 +49,12 @@ nav:
       - Physics: physics.md
       - Skirmish: skirmish.md
       - Traffic: traffic.md
+  - Contexts: contexts.md
+  - Using the envs in other frameworks:
+      - PettingZoo and Gymnasium: consumers/pettingzoo_gymnasium.md
+      - TorchRL and BenchMARL: consumers/torchrl.md
+      - SB3 with SuperSuit: consumers/sb3_supersuit.md
+      - RLlib: consumers/rllib.md
   - Algorithm: algorithm.md
   - Results: results.md
   - Benchmarks: benchmarks.md
