@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 # the torch-free rules are the envs' own (one message style across the two packages)
-from cmarl_envs.core.checks import check_bool, check_int, check_optional_int, is_integer, is_real
+from cmarl_envs.core.checks import bounds_text, check_bool, check_int, check_optional_int, is_integer, is_real
 from cmarl_envs.core.checks import shown as _shown
 
 __all__ = [
@@ -59,7 +59,7 @@ def check_real(
     :raises TypeError: for bools, strings, complex numbers and other non-reals.
     :raises ValueError: for NaN, infinities and values outside the bounds.
     """
-    bounds = _bounds_text(low, high, low_open, high_open)
+    bounds = bounds_text(low, high, low_open, high_open)
     if not is_real(value):
         raise TypeError(f"{name} must be a finite number{bounds}, got {_shown(value)} ({type(value).__name__})")
     value = float(value)
@@ -70,16 +70,6 @@ def check_real(
     if below or above:
         raise ValueError(f"{name} must be{bounds}, got {value}")
     return value
-
-
-def _bounds_text(low: float | None, high: float | None, low_open: bool, high_open: bool) -> str:
-    if low is not None and high is not None:
-        return f" in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
-    if low is not None:
-        return f" {'>' if low_open else '>='} {low}"
-    if high is not None:
-        return f" {'<' if high_open else '<='} {high}"
-    return ""
 
 
 def check_optional_bool(name: str, value: Any) -> bool | None:

@@ -43,13 +43,14 @@ def is_real(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
 
 
-def _bounds(low: float | None, high: float | None) -> str:
+def bounds_text(low: float | None, high: float | None, low_open: bool = False, high_open: bool = False) -> str:
+    """The range part of a message: `` in [low, high]``, `` >= low``, `` < high`` (open bounds with ``*_open``)."""
     if low is not None and high is not None:
-        return f" in [{low}, {high}]"
+        return f" in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
     if low is not None:
-        return f" >= {low}"
+        return f" {'>' if low_open else '>='} {low}"
     if high is not None:
-        return f" <= {high}"
+        return f" {'<' if high_open else '<='} {high}"
     return ""
 
 
@@ -59,7 +60,7 @@ def check_int(name: str, value: Any, *, low: int | None = None, high: int | None
     :raises TypeError: for anything but ``int`` or a numpy integer (``bool`` and floats included).
     :raises ValueError: outside the bounds.
     """
-    expected = "an integer" + _bounds(low, high)
+    expected = "an integer" + bounds_text(low, high)
     if not is_integer(value):
         raise TypeError(f"{name} must be {expected}, got {shown(value)} ({type(value).__name__})")
     value = int(value)
@@ -79,7 +80,7 @@ def check_real(name: str, value: Any, *, low: float | None = None, high: float |
     :raises TypeError: for bools, strings, complex numbers and other non-reals.
     :raises ValueError: for NaN, infinities and values outside the bounds.
     """
-    bounds = _bounds(low, high)
+    bounds = bounds_text(low, high)
     if not is_real(value):
         raise TypeError(f"{name} must be a finite number{bounds}, got {shown(value)} ({type(value).__name__})")
     value = float(value)

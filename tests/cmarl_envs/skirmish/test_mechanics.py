@@ -4,24 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from battles import battle, orders
 
 import cmarl_envs
 from cmarl_envs.skirmish import sim, units
-from cmarl_envs.skirmish.sim import ATTACK, DT, HEAL, MOVE, STOP, Battle
+from cmarl_envs.skirmish.sim import ATTACK, DT, HEAL, MOVE, STOP
 
 M, R = units.MARINE.index, units.MARAUDER.index
-
-
-def battle(types, pos, n_allies=1):
-    types = np.asarray(types)
-    bt = Battle.empty(1, n_allies, len(types) - n_allies)
-    bt.place(0, types, np.asarray(pos, float))
-    return bt
-
-
-def orders(kind, target, direction=None):
-    kind = np.asarray([kind])
-    return kind, np.zeros_like(kind) if direction is None else np.asarray([direction]), np.asarray([target])
 
 
 def shots_to_kill(attacker, victim, ticks=2000):

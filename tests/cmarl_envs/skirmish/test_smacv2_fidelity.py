@@ -7,30 +7,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from battles import battle, orders
 
 import cmarl_envs
 from cmarl_envs.core.engine import ContextualBatch
 from cmarl_envs.skirmish import sim, sim_reference, units
 from cmarl_envs.skirmish.env import SkirmishTask
 from cmarl_envs.skirmish.env_reference import NumpySkirmishTask
-from cmarl_envs.skirmish.sim import ATTACK, DT, HEAL, MOVE, STOP, Battle
+from cmarl_envs.skirmish.sim import ATTACK, DT, HEAL, MOVE, STOP
 
 M, R, MED = units.MARINE.index, units.MARAUDER.index, units.MEDIVAC.index
 Z, H, BANE = units.ZERGLING.index, units.HYDRALISK.index, units.BANELING.index
 STEPPERS = {"compiled": sim.step, "numpy": sim_reference.step}
 TASKS = {"compiled": SkirmishTask, "numpy": NumpySkirmishTask}
-
-
-def battle(types, pos, n_allies=1):
-    types = np.asarray(types)
-    bt = Battle.empty(1, n_allies, len(types) - n_allies)
-    bt.place(0, types, np.asarray(pos, float))
-    return bt
-
-
-def orders(kind, target, direction=None):
-    kind = np.asarray([kind])
-    return kind, np.zeros_like(kind) if direction is None else np.asarray([direction]), np.asarray([target])
 
 
 # ------------------------------------------------------------------------------------ the heal bug
