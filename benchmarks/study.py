@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import os
+import signal
 import subprocess
 import sys
 from dataclasses import dataclass, field
@@ -226,6 +227,10 @@ def main() -> None:
     # one thread per run for every library the workers import (set before they start: spawned children inherit it)
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
         os.environ[var] = "1"
+    # `kill <runner>` must stop the runs too: SIGTERM's default would end this process alone and leave its workers
+    # training on, orphaned (and a restarted runner would train the same runs beside them); as an exception it
+    # leaves the `with` below, whose exit terminates the workers (each resumes from its last checkpoint)
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     with mp.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
         for line in pool.imap_unordered(worker, jobs):
             print(line, flush=True)

@@ -1,7 +1,8 @@
-"""The on-policy loop and its actor-critics VMIX and RIIT: learning, save/load and resume, the papers' equations,
-and short runs on a physics and a skirmish task."""
+"""The on-policy loop and its actor-critics VMIX and RIIT: learning, callbacks and logger, the papers' equations.
 
-import gymnasium as gym
+Save/load and resume are in test_contract.py and the runs on every env family in test_families.py, as for every
+algorithm."""
+
 import numpy as np
 import pytest
 import torch
@@ -9,7 +10,6 @@ from coordination_game import CoordinationGame
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from stable_baselines3.common.logger import configure
 
-import cmarl_envs
 from caid_algo.actor_critic import RIIT, VMIX
 from caid_algo.actor_critic.learner import riit_actor_loss, riit_critic_loss, vmix_loss
 from caid_algo.actor_critic.networks import AgentCritic
@@ -56,69 +56,8 @@ def test_beats_random_on_contextual_coordination(cls, game, kwargs):
     assert result["success_mean"] >= 0.8
 
 
-# ------------------------------------------------------------------------------------ save, load, resume
-@pytest.mark.parametrize("cls", [VMIX, RIIT])
-def test_save_load_round_trip(cls, tmp_path):
-    model = cls(lambda: CoordinationGame(), n_envs=2, seed=1, **TINY[cls])
-    model.learn(40)
-    assert model.n_updates >= 2
-    model.save(tmp_path / "model")
-    loaded = cls.load(tmp_path / "model.zip")
-    venv = gym.vector.SyncVectorEnv([lambda: cmarl_envs.wrappers.JointAgentEnv(CoordinationGame())] * 3)
-    obs, _ = venv.reset(seed=5)
-    a1, s1 = model.predict(obs, deterministic=True)
-    a2, s2 = loaded.predict(obs, deterministic=True)
-    np.testing.assert_array_equal(a1, a2)
-    np.testing.assert_array_equal(s1[0], s2[0])
-    # the model's generator is saved too: the same draws
-    np.testing.assert_array_equal(model.predict(obs)[0], loaded.predict(obs)[0])
-    assert (loaded.num_timesteps, loaded.n_episodes, loaded.n_updates) == (
-        model.num_timesteps, model.n_episodes, model.n_updates)  # fmt: skip
-    assert loaded._last_target_episode == model._last_target_episode
-    for k, v in model.online.state_dict().items():
-        torch.testing.assert_close(loaded.online.state_dict()[k], v, rtol=0, atol=0)
-    for k, v in model.target.state_dict().items():
-        torch.testing.assert_close(loaded.target.state_dict()[k], v, rtol=0, atol=0)
-    with pytest.raises(ValueError, match="no env"):
-        loaded.learn(10)
-    other = RIIT if cls is VMIX else VMIX
-    with pytest.raises(ValueError, match=f"use {cls.__name__}.load"):
-        other.load(tmp_path / "model.zip")
-    resumed = cls.load(tmp_path / "model.zip", env=lambda: CoordinationGame())
-    resumed.learn(20, reset_num_timesteps=False)
-    assert resumed.num_timesteps >= model.num_timesteps + 20 and resumed.n_updates > model.n_updates
-
-
-@pytest.mark.parametrize("cls", [VMIX, RIIT])
-def test_resume_equals_unbroken_run(cls, tmp_path):
-    """learn(40) in one go == learn(20), save, load, learn(the rest), with one env and the same seed.
-
-    Episodes are 5 steps plus the NEXT_STEP reset step (the k-th ends at step 6k - 1); an update
-    every 2 episodes falls at steps 11, 23, 35, 47, and learn stops at the first at or after its total.
-    """
-    kwargs = {"n_envs": 1, "seed": 4, **TINY[cls]}
-    unbroken = cls(lambda: CoordinationGame(), **kwargs)
-    unbroken.learn(40)
-    assert unbroken.num_timesteps == 47 and unbroken.n_episodes == 8
-    first = cls(lambda: CoordinationGame(), **kwargs)
-    first.learn(20)
-    assert first.num_timesteps == 23 and first._rollout == []
-    first.save(tmp_path / "half")
-    if cls is RIIT:
-        first.save_replay_buffer(tmp_path / "half.npz")
-    resumed = cls.load(tmp_path / "half.zip", env=lambda: CoordinationGame())
-    if cls is RIIT:
-        resumed.load_replay_buffer(tmp_path / "half.npz")
-    resumed.learn(40 - resumed.num_timesteps, reset_num_timesteps=False)
-    assert (resumed.num_timesteps, resumed.n_episodes) == (47, 8)
-    assert resumed.n_updates == unbroken.n_updates > first.n_updates > 0
-    assert resumed._last_target_episode == unbroken._last_target_episode
-    for k, v in unbroken.online.state_dict().items():
-        torch.testing.assert_close(resumed.online.state_dict()[k], v, rtol=0, atol=0)
-    for k, v in unbroken.target.state_dict().items():
-        torch.testing.assert_close(resumed.target.state_dict()[k], v, rtol=0, atol=0)
-
-
+# ------------------------------------------------------------------------------------ callbacks and logger
+# (save/load and resume: test_contract.py, as for every algorithm)
 class Counting(BaseCallback):
     """Stops after ``n`` steps; counts the rollouts (one per update, as SB3's on-policy loop)."""
 
@@ -290,17 +229,3 @@ def test_riit_critic_and_actor_losses():
     (g_q,) = torch.autograd.grad(-q_pi.mean(), logits, retain_graph=True)
     (g_h,) = torch.autograd.grad(h, logits)
     torch.testing.assert_close(g_loss, g_q - 0.03 * g_h / h.detach())
-
-
-# ------------------------------------------------------------------------------------ env families
-@pytest.mark.parametrize("cls", [VMIX, RIIT])
-@pytest.mark.parametrize("task", ["cmarl_envs/Balance-v0", "cmarl_envs/Protoss5Vs5-v0"])
-def test_short_learn_on_physics_and_skirmish(cls, task):
-    venv = gym.make_vec(task, num_envs=2, max_cycles=30)
-    model = cls(venv, seed=0, **TINY[cls])
-    model.learn(300)
-    assert model.n_updates >= 1 and model.n_episodes >= 4
-    values = model.logger.name_to_value
-    assert all(np.isfinite(v) for k, v in values.items() if k.startswith("train/"))
-    result = model.evaluate(2, env=gym.make_vec(task, num_envs=2, max_cycles=30), seed=0)
-    assert np.isfinite(result["return_mean"])

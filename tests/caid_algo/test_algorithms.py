@@ -32,34 +32,6 @@ def test_short_learn_on_balance(cls):
     assert np.isfinite(on_parallel["return_mean"])
 
 
-@pytest.mark.parametrize("cls", MODELS)
-def test_save_load_round_trip(cls, tmp_path):
-    model = cls(lambda: CoordinationGame(), seed=1, **SMALL)
-    model.learn(60)
-    model.save(tmp_path / "model")
-    loaded = cls.load(tmp_path / "model.zip")
-    venv = gym.vector.SyncVectorEnv([lambda: cmarl_envs.wrappers.JointAgentEnv(CoordinationGame())] * 3)
-    obs, _ = venv.reset(seed=5)
-    a1, s1 = model.predict(obs, deterministic=True)
-    a2, s2 = loaded.predict(obs, deterministic=True)
-    np.testing.assert_array_equal(a1, a2)
-    np.testing.assert_array_equal(s1[0], s2[0])
-    assert loaded.num_timesteps == model.num_timesteps and loaded.n_updates == model.n_updates
-    for k, v in model.online.state_dict().items():
-        torch.testing.assert_close(loaded.online.state_dict()[k], v)
-    # recurrent state carries over and episode_start resets it
-    b1, _ = model.predict(obs, state=s1, episode_start=np.ones(3, bool), deterministic=True)
-    np.testing.assert_array_equal(a1, b1)
-    with pytest.raises(ValueError, match="no env"):
-        loaded.learn(10)
-    resumed = cls.load(tmp_path / "model.zip", env=lambda: CoordinationGame())
-    resumed.learn(20, reset_num_timesteps=False)
-    assert resumed.num_timesteps == model.num_timesteps + 20
-    other = QMIX if cls is not QMIX else VDN
-    with pytest.raises(ValueError, match="use"):
-        other.load(tmp_path / "model.zip")
-
-
 def test_replay_buffer_round_trip(tmp_path):
     model = QMIX(lambda: CoordinationGame(), seed=0, **SMALL)
     model.learn(40)
@@ -164,14 +136,15 @@ def test_mismatched_env_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("cls", [CAID, QMIX])
-@pytest.mark.parametrize(("first_steps", "total"), [(29, 58), (26, 52)])
-def test_resume_equals_unbroken_run(cls, first_steps, total, tmp_path):
-    """learn(total) in one go == learn(first_steps), save, load, learn(the rest) with one env and the same seed.
+def test_resume_from_inside_an_episode_equals_unbroken_run(cls, tmp_path):
+    """learn(52) in one go == learn(26), save, load, learn(the rest) with one env and the same seed.
 
     The game's episodes are 5 steps plus the NEXT_STEP reset step, so the k-th episode ends
-    at step 6k - 1. 29 is such a boundary; 26, 52 and 58 fall inside an episode, which ``learn``
-    plays to its end with one env (to 29, 53 and 59): the save then falls at a boundary.
+    at step 6k - 1. 26 and 52 fall inside an episode, which ``learn`` plays to its end with one
+    env (to 29 and 53): the save then falls at a boundary. test_contract.py resumes every
+    algorithm from a boundary.
     """
+    first_steps, total = 26, 52
     kwargs = {"n_envs": 1, "batch_size": 2, "buffer_size": 8, "target_update_interval": 3, "seed": 4}
     unbroken = cls(lambda: CoordinationGame(), **kwargs)
     unbroken.learn(total)

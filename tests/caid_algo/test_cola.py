@@ -1,13 +1,11 @@
-"""COLA: the consensus builder (one-hot consensus, cross-view loss, EMA teacher, centre), learning, save/load, envs."""
+"""COLA: the consensus builder (one-hot consensus, cross-view loss, EMA teacher, centre), learning, save/load."""
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 from coordination_game import CoordinationGame
 from torch.nn import functional as F
 
-import cmarl_envs
 from caid_algo.cola import COLA, COLA_DEFAULTS, ConsensusAgent, ConsensusBuilder
 
 SMALL = {"n_envs": 2, "batch_size": 2, "buffer_size": 8, "target_update_interval": 2}
@@ -161,54 +159,18 @@ def test_beats_random_on_contextual_coordination():
     assert result["success_mean"] >= 0.8
 
 
-def test_save_load_round_trip(tmp_path):
+def test_save_load_keeps_the_teacher_and_centre(tmp_path):
+    # test_contract.py checks predictions, networks and counters; here what COLA adds
     model = COLA(lambda: CoordinationGame(), seed=1, **SMALL)
     model.learn(60)
     assert model.online["consensus"].centre.abs().sum() > 0  # trained: a centre and teacher of its own
     model.save(tmp_path / "model")
     loaded = COLA.load(tmp_path / "model.zip")
-    assert loaded.hparams == model.hparams
-    venv = gym.vector.SyncVectorEnv([lambda: cmarl_envs.wrappers.JointAgentEnv(CoordinationGame())] * 3)
-    obs, _ = venv.reset(seed=5)
-    a1, s1 = model.predict(obs, deterministic=True)
-    a2, s2 = loaded.predict(obs, deterministic=True)
-    np.testing.assert_array_equal(a1, a2)
-    np.testing.assert_array_equal(s1[0], s2[0])
     for part in ("online", "target"):
-        saved, restored = getattr(model, part).state_dict(), getattr(loaded, part).state_dict()
-        assert set(saved) == set(restored) and "consensus.centre" in saved and "consensus.teacher.0.weight" in saved
-        for k, v in saved.items():
-            torch.testing.assert_close(restored[k], v, rtol=0, atol=0)
-
-
-def test_resume_equals_unbroken_run(tmp_path):
-    """learn(58) in one go == learn(29), save, load, learn the rest: the teacher, centre and Adam moments carry over."""
-    kwargs = {"n_envs": 1, "batch_size": 2, "buffer_size": 8, "target_update_interval": 3, "seed": 4}
-    unbroken = COLA(lambda: CoordinationGame(), **kwargs)
-    unbroken.learn(58)
-    first = COLA(lambda: CoordinationGame(), **kwargs)
-    first.learn(29)
-    first.save(tmp_path / "half")
-    first.save_replay_buffer(tmp_path / "half.pkl")
-    resumed = COLA.load(tmp_path / "half.zip", env=lambda: CoordinationGame())
-    resumed.load_replay_buffer(tmp_path / "half.pkl")
-    resumed.learn(58 - resumed.num_timesteps, reset_num_timesteps=False)
-    assert resumed.n_updates == unbroken.n_updates > first.n_updates > 0
-    for part in ("online", "target"):
-        for k, v in getattr(unbroken, part).state_dict().items():
-            torch.testing.assert_close(getattr(resumed, part).state_dict()[k], v, rtol=0, atol=0)
-
-
-@pytest.mark.parametrize(("env_id", "n_agents"), [("cmarl_envs/Balance-v0", 4), ("cmarl_envs/Protoss5Vs5-v0", 5)])
-def test_smoke_on_physics_and_skirmish(env_id, n_agents):
-    model = COLA(env_id, seed=0, **SMALL)
-    model.learn(300, log_interval=2)
-    assert model.num_timesteps >= 300 and model.n_updates >= 1
-    assert np.isfinite(model.train()["contrastive_loss"])
-    obs, _ = gym.make(env_id).reset(seed=3)
-    actions, state = model.predict(obs, deterministic=True)
-    assert actions.shape == (n_agents,) and np.all(obs["action_mask"][np.arange(n_agents), actions] == 1)
-    assert np.isfinite(model.evaluate(1)["return_mean"])
+        restored = getattr(loaded, part).state_dict()
+        assert {"consensus.centre", "consensus.teacher.0.weight"} <= set(restored)
+        torch.testing.assert_close(restored["consensus.centre"], getattr(model, part).state_dict()["consensus.centre"])
+    assert loaded.online["consensus"].teacher_momentum == model.online["consensus"].teacher_momentum
 
 
 def test_helpful_errors():
@@ -225,16 +187,3 @@ def test_helpful_errors():
         COLA(make, student_temperature="0.1")
     with pytest.raises(ValueError, match="batch_size"):
         COLA(make, batch_size=0)
-
-
-@pytest.mark.sumo
-def test_smoke_on_traffic():
-    # one SUMO per process: two envs in two worker processes (as tests/caid_algo/test_families.py)
-    venv = gym.make_vec("cmarl_envs/TrafficGrid3x4-v0", num_envs=2, vectorization_mode="async", max_cycles=12)
-    try:
-        model = COLA(venv, seed=0, **SMALL)
-        model.learn(48)
-        assert model.n_updates >= 1 and np.isfinite(model.train()["contrastive_loss"])
-        assert all(np.isfinite(i["mean_delay"]) for i in model.ep_info_buffer)
-    finally:
-        venv.close()

@@ -1,5 +1,5 @@
 """RODE: action representations, k-means role action spaces, the role selector held for c steps, role masks,
-learning, save/load with the clustering, and smoke runs on a physics and a skirmish env."""
+learning, save/load with the clustering."""
 
 import gymnasium as gym
 import numpy as np
@@ -220,61 +220,18 @@ def test_beats_random_over_seeds(seed):
 
 
 def test_save_load_round_trip_with_the_clustering(tmp_path):
+    # test_contract.py checks predictions (through role re-selections), networks and counters; here the clustering
     model = RODE(lambda: CoordinationGame(), seed=1, role_interval=2, role_action_spaces_update_start=30, **SMALL)
     model.learn(80)
     assert model.clustered
     model.save(tmp_path / "model")
     loaded = RODE.load(tmp_path / "model.zip")
-    assert loaded.hparams == model.hparams and loaded.clustered
-    assert torch.equal(loaded.role_action_spaces, model.role_action_spaces)
+    assert loaded.clustered and torch.equal(loaded.role_action_spaces, model.role_action_spaces)
     assert int(loaded.agent.clustered_at) == int(model.agent.clustered_at)
     assert loaded.exploration_rate == model.exploration_rate
-    venv = joint_venv()
-    obs, _ = venv.reset(seed=5)
-    s1 = s2 = None
-    for t in range(4):  # through a role re-selection: the held role travels in the state
-        a1, s1 = model.predict(obs, s1, episode_start=np.full(3, t == 0), deterministic=True)
-        a2, s2 = loaded.predict(obs, s2, episode_start=np.full(3, t == 0), deterministic=True)
-        np.testing.assert_array_equal(a1, a2)
-        np.testing.assert_array_equal(s1[0], s2[0])
-        obs, *_ = venv.step(a1)
     for part in ("online", "target"):
-        saved, restored = getattr(model, part).state_dict(), getattr(loaded, part).state_dict()
+        saved = getattr(loaded, part).state_dict()
         assert {"agent.policies.spaces", "agent.selector.role_latent", "agent.clustered_at"} <= set(saved)
-        for k, v in saved.items():
-            torch.testing.assert_close(restored[k], v, rtol=0, atol=0)
-
-
-def test_resume_equals_unbroken_run(tmp_path):
-    """learn(58) in one go == learn(29), save, load, learn the rest, across the clustering at step 40."""
-    kwargs = {"n_envs": 1, "batch_size": 2, "buffer_size": 8, "target_update_interval": 3, "seed": 4,
-              "role_interval": 2, "role_action_spaces_update_start": 40}  # fmt: skip
-    unbroken = RODE(lambda: CoordinationGame(), **kwargs)
-    unbroken.learn(58)
-    first = RODE(lambda: CoordinationGame(), **kwargs)
-    first.learn(29)
-    first.save(tmp_path / "half")
-    first.save_replay_buffer(tmp_path / "half.pkl")
-    resumed = RODE.load(tmp_path / "half.zip", env=lambda: CoordinationGame())
-    resumed.load_replay_buffer(tmp_path / "half.pkl")
-    resumed.learn(58 - resumed.num_timesteps, reset_num_timesteps=False)
-    assert resumed.n_updates == unbroken.n_updates > first.n_updates > 0 and unbroken.clustered
-    for part in ("online", "target"):
-        for k, v in getattr(unbroken, part).state_dict().items():
-            torch.testing.assert_close(getattr(resumed, part).state_dict()[k], v, rtol=0, atol=0)
-
-
-@pytest.mark.parametrize(("env_id", "n_agents"), [("cmarl_envs/Balance-v0", 4), ("cmarl_envs/Protoss5Vs5-v0", 5)])
-def test_smoke_on_physics_and_skirmish(env_id, n_agents):
-    model = RODE(env_id, seed=0, role_action_spaces_update_start=150, **SMALL)
-    model.learn(300, log_interval=2)
-    assert model.num_timesteps >= 300 and model.n_updates >= 1 and model.clustered
-    assert model.role_action_spaces.shape == (min(5, model.dims.n_actions), model.dims.n_actions)
-    assert np.isfinite(model.train()["role_loss"])
-    obs, _ = gym.make(env_id).reset(seed=3)
-    actions, state = model.predict(obs, deterministic=True)
-    assert actions.shape == (n_agents,) and np.all(obs["action_mask"][np.arange(n_agents), actions] == 1)
-    assert np.isfinite(model.evaluate(1)["return_mean"])
 
 
 def test_helpful_errors():

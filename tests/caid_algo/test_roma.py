@@ -1,15 +1,13 @@
 """ROMA: role encoder (diagonal Gaussian, floored variance), role hypernetwork, the two regularisers by hand, masks,
-greedy acting, learning, save/load and resume, envs."""
+greedy acting, learning, save/load of the role networks."""
 
 import math
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 from coordination_game import CoordinationGame
 
-import cmarl_envs
 from caid_algo.roma import (
     ROMA,
     ROMA_DEFAULTS,
@@ -240,60 +238,19 @@ def test_beats_random_on_contextual_coordination():
     assert result["success_mean"] >= 0.8
 
 
-def test_save_load_round_trip(tmp_path):
+def test_save_load_keeps_the_role_networks_and_their_noise(tmp_path):
+    # test_contract.py checks predictions, networks and counters; here what ROMA adds
     model = ROMA(lambda: CoordinationGame(), seed=1, **SMALL)
     model.learn(60)
     model.save(tmp_path / "model")
     loaded = ROMA.load(tmp_path / "model.zip")
-    assert loaded.hparams == model.hparams
-    venv = gym.vector.SyncVectorEnv([lambda: cmarl_envs.wrappers.JointAgentEnv(CoordinationGame())] * 3)
-    obs, _ = venv.reset(seed=5)
-    a1, s1 = model.predict(obs, deterministic=True)
-    a2, s2 = loaded.predict(obs, deterministic=True)
-    np.testing.assert_array_equal(a1, a2)
-    np.testing.assert_array_equal(s1[0], s2[0])
     torch.manual_seed(7)
     q1 = model._agent_inputs(torch.rand(3, 2, 2), torch.zeros(3, 2, dtype=torch.long), model.online)
     torch.manual_seed(7)
     q2 = loaded._agent_inputs(torch.rand(3, 2, 2), torch.zeros(3, 2, dtype=torch.long), loaded.online)
     torch.testing.assert_close(q1, q2, rtol=0, atol=0)  # sampled roles too, from the same noise
     for part in ("online", "target"):
-        saved, restored = getattr(model, part).state_dict(), getattr(loaded, part).state_dict()
-        assert set(saved) == set(restored)
-        assert {"roles.posterior.net.0.weight", "agent.head.weight.weight"} <= set(saved)
-        for k, v in saved.items():
-            torch.testing.assert_close(restored[k], v, rtol=0, atol=0)
-
-
-def test_resume_equals_unbroken_run(tmp_path):
-    """learn(58) in one go == learn(29), save, load, learn the rest (role noise: the saved torch generator)."""
-    kwargs = {"n_envs": 1, "batch_size": 2, "buffer_size": 8, "target_update_interval": 3, "seed": 4}
-    unbroken = ROMA(lambda: CoordinationGame(), **kwargs)
-    unbroken.learn(58)
-    first = ROMA(lambda: CoordinationGame(), **kwargs)
-    first.learn(29)
-    first.save(tmp_path / "half")
-    first.save_replay_buffer(tmp_path / "half.pkl")
-    resumed = ROMA.load(tmp_path / "half.zip", env=lambda: CoordinationGame())
-    resumed.load_replay_buffer(tmp_path / "half.pkl")
-    resumed.learn(58 - resumed.num_timesteps, reset_num_timesteps=False)
-    assert resumed.n_updates == unbroken.n_updates > first.n_updates > 0
-    for part in ("online", "target"):
-        for k, v in getattr(unbroken, part).state_dict().items():
-            torch.testing.assert_close(getattr(resumed, part).state_dict()[k], v, rtol=0, atol=0)
-
-
-@pytest.mark.parametrize(("env_id", "n_agents"), [("cmarl_envs/Balance-v0", 4), ("cmarl_envs/Protoss5Vs5-v0", 5)])
-def test_smoke_on_physics_and_skirmish(env_id, n_agents):
-    model = ROMA(env_id, seed=0, **SMALL)
-    model.learn(300, log_interval=2)
-    assert model.num_timesteps >= 300 and model.n_updates >= 1
-    stats = model.train()
-    assert np.isfinite(stats["ce_loss"]) and np.isfinite(stats["dis_loss"])
-    obs, _ = gym.make(env_id).reset(seed=3)
-    actions, state = model.predict(obs, deterministic=True)
-    assert actions.shape == (n_agents,) and np.all(obs["action_mask"][np.arange(n_agents), actions] == 1)
-    assert np.isfinite(model.evaluate(1)["return_mean"])
+        assert {"roles.posterior.net.0.weight", "agent.head.weight.weight"} <= set(getattr(loaded, part).state_dict())
 
 
 def test_helpful_errors():
@@ -312,17 +269,3 @@ def test_helpful_errors():
         ROMA(make, test_role="mode")
     with pytest.raises(ValueError, match="batch_size"):
         ROMA(make, batch_size=0)
-
-
-@pytest.mark.sumo
-def test_smoke_on_traffic():
-    # one SUMO per process: two envs in two worker processes (as tests/caid_algo/test_families.py)
-    venv = gym.make_vec("cmarl_envs/TrafficGrid3x4-v0", num_envs=2, vectorization_mode="async", max_cycles=12)
-    try:
-        model = ROMA(venv, seed=0, **SMALL)
-        model.learn(48)
-        stats = model.train()
-        assert model.n_updates >= 1 and np.isfinite(stats["ce_loss"]) and np.isfinite(stats["dis_loss"])
-        assert all(np.isfinite(i["mean_delay"]) for i in model.ep_info_buffer)
-    finally:
-        venv.close()

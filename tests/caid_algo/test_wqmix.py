@@ -1,13 +1,11 @@
-"""Weighted QMIX (CW-QMIX, OW-QMIX): the paper's matrix game, learning, save/load, the weightings, Q*, smoke runs."""
+"""Weighted QMIX (CW-QMIX, OW-QMIX): the paper's matrix game, learning, save/load of Q*, the weightings, Q*."""
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 from coordination_game import CoordinationGame
 from matrix_game import OPTIMAL, PAYOFF, MatrixGame
 
-import cmarl_envs
 from caid_algo.baselines import QMIX
 from caid_algo.common.agent import build_inputs
 from caid_algo.mixers import QMixer
@@ -77,32 +75,20 @@ def test_beats_random_on_contextual_coordination(cls):
 
 
 @pytest.mark.parametrize("cls", MODELS)
-def test_save_load_round_trip(cls, tmp_path):
+def test_save_load_keeps_q_star_and_the_weighting(cls, tmp_path):
+    # test_contract.py checks predictions, networks and counters; here what Weighted QMIX adds
     model = cls(lambda: CoordinationGame(), seed=1, alpha=0.3, central_mixing_embed_dim=16, **SMALL)
     model.learn(60)
     assert {"central_agent", "central_mixer"} <= set(model.target.keys())  # Q* has target copies
     model.save(tmp_path / "model")
     loaded = cls.load(tmp_path / "model.zip")
     assert loaded.alpha == 0.3 and loaded.central_mixing_embed_dim == 16
-    for which in ("online", "target"):
-        saved, restored = getattr(model, which).state_dict(), getattr(loaded, which).state_dict()
-        assert set(saved) == set(restored) and any(k.startswith("central_mixer.") for k in saved)
-        for k, v in saved.items():
-            torch.testing.assert_close(restored[k], v, rtol=0, atol=0)
-    venv = gym.vector.SyncVectorEnv([lambda: cmarl_envs.wrappers.JointAgentEnv(CoordinationGame())] * 3)
-    obs, _ = venv.reset(seed=5)
-    a1, s1 = model.predict(obs, deterministic=True)
-    a2, s2 = loaded.predict(obs, deterministic=True)
-    np.testing.assert_array_equal(a1, a2)
-    np.testing.assert_array_equal(s1[0], s2[0])
+    assert any(k.startswith("central_mixer.") for k in loaded.target.state_dict())
     batch = model.replay_buffer.sample(2)
     with torch.no_grad():  # the central Q* predicts the same after the round trip
         torch.testing.assert_close(loaded._central_qs(loaded.online, batch), model._central_qs(model.online, batch))
-    resumed = cls.load(tmp_path / "model.zip", env=lambda: CoordinationGame())
-    resumed.learn(20, reset_num_timesteps=False)
-    assert resumed.num_timesteps == model.num_timesteps + 20
     other = OWQMIX if cls is CWQMIX else CWQMIX
-    with pytest.raises(ValueError, match="use"):
+    with pytest.raises(ValueError, match=f"use {cls.__name__}.load"):
         other.load(tmp_path / "model.zip")
 
 
@@ -200,25 +186,3 @@ def test_central_mixer_shapes_with_action_embed():
 def test_action_embed_trains():
     model = CWQMIX(lambda: CoordinationGame(), seed=0, central_action_embed=3, **SMALL).learn(40)
     assert model.n_updates >= 1 and np.isfinite(model.logger.name_to_value["train/central_loss"])
-
-
-# ------------------------------------------------------------------ smoke runs on the shipped families
-@pytest.mark.parametrize("cls", MODELS)
-def test_short_learn_on_balance(cls):
-    model = cls("cmarl_envs/Balance-v0", seed=0, **SMALL)
-    model.learn(300)
-    assert model.n_updates >= 1 and np.isfinite(model.logger.name_to_value["train/loss"])
-    obs, _ = gym.make("cmarl_envs/Balance-v0").reset(seed=3)
-    actions, _ = model.predict(obs, deterministic=True)
-    assert actions.shape == (4,)
-    assert np.isfinite(model.evaluate(1)["return_mean"])
-
-
-@pytest.mark.parametrize("cls", MODELS)
-def test_short_learn_on_skirmish(cls):
-    venv = gym.make_vec("cmarl_envs/Protoss5Vs5-v0", num_envs=2, max_cycles=30)
-    model = cls(venv, seed=0, **SMALL)
-    model.learn(200)
-    assert model.n_updates >= 1 and np.isfinite(model.logger.name_to_value["train/loss"])
-    result = model.evaluate(2, env=gym.make_vec("cmarl_envs/Protoss5Vs5-v0", num_envs=2, max_cycles=30), seed=0)
-    assert 0.0 <= result["battle_won_mean"] <= 1.0

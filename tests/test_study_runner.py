@@ -1,0 +1,62 @@
+"""``benchmarks/study.py run``: a SIGTERM to the runner stops its worker processes too (none trains on orphaned)."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def children(pid: int) -> set[int]:
+    """The live child processes of ``pid`` (Linux: /proc/<pid>/task/<tid>/children)."""
+    out: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            out |= {int(c) for c in (task / "children").read_text().split()}
+        except FileNotFoundError:
+            continue
+    return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has ended
+
+
+def wait_for(condition, what: str, limit: float = 120.0):
+    # a generous ceiling for a slow machine; the test asserts an outcome, not how fast it comes
+    deadline = time.monotonic() + limit
+    while not condition():
+        assert time.monotonic() < deadline, f"gave up waiting for {what}"
+        time.sleep(0.2)
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc")
+def test_sigterm_to_the_runner_ends_its_workers(tmp_path):
+    cmd = [sys.executable, str(ROOT / "benchmarks" / "study.py"), "run", "--cells", "pilot__qmix", "--seeds", "0",
+           "--jobs", "1", "--budget", "100000", "--checkpoint-every", "2000", "--eval-every", "100000",
+           "--results", str(tmp_path / "results"), "--checkpoints", str(tmp_path / "checkpoints")]  # fmt: skip
+    runner = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    workers: set[int] = set()
+    try:
+        # the pool's worker is training once it wrote its first checkpoint
+        wait_for(lambda: (tmp_path / "checkpoints" / "pilot__qmix__s0").exists(), "the first checkpoint")
+        workers = children(runner.pid)  # the worker and multiprocessing's resource tracker
+        assert workers
+        os.kill(runner.pid, signal.SIGTERM)
+        assert runner.wait(timeout=120) == 128 + signal.SIGTERM
+        wait_for(lambda: not any(alive(w) for w in workers), "the workers to end")
+    finally:
+        for pid in [runner.pid, *workers]:
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        runner.wait()
+    assert not (tmp_path / "results" / "pilot__qmix__s0.json").exists()
