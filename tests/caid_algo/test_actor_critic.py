@@ -1,7 +1,7 @@
 """The on-policy loop and its actor-critics VMIX and RIIT: learning, callbacks and logger, the papers' equations.
 
-Save/load and resume are in test_contract.py and the runs on every env family in test_families.py, as for every
-algorithm."""
+Save/load and resume are in test_algorithm_contract.py and the runs on every env family in test_families.py, as
+for every algorithm."""
 
 import numpy as np
 import pytest
@@ -57,7 +57,7 @@ def test_beats_random_on_contextual_coordination(cls, game, kwargs):
 
 
 # ------------------------------------------------------------------------------------ callbacks and logger
-# (save/load and resume: test_contract.py, as for every algorithm)
+# (save/load and resume: test_algorithm_contract.py, as for every algorithm)
 class Counting(BaseCallback):
     """Stops after ``n`` steps; counts the rollouts (one per update, as SB3's on-policy loop)."""
 

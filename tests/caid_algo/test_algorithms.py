@@ -141,7 +141,7 @@ def test_resume_from_inside_an_episode_equals_unbroken_run(cls, tmp_path):
 
     The game's episodes are 5 steps plus the NEXT_STEP reset step, so the k-th episode ends
     at step 6k - 1. 26 and 52 fall inside an episode, which ``learn`` plays to its end with one
-    env (to 29 and 53): the save then falls at a boundary. test_contract.py resumes every
+    env (to 29 and 53): the save then falls at a boundary. test_algorithm_contract.py resumes every
     algorithm from a boundary.
     """
     first_steps, total = 26, 52

@@ -160,7 +160,7 @@ def test_beats_random_on_contextual_coordination():
 
 
 def test_save_load_keeps_the_teacher_and_centre(tmp_path):
-    # test_contract.py checks predictions, networks and counters; here what COLA adds
+    # test_algorithm_contract.py checks predictions, networks and counters; here what COLA adds
     model = COLA(lambda: CoordinationGame(), seed=1, **SMALL)
     model.learn(60)
     assert model.online["consensus"].centre.abs().sum() > 0  # trained: a centre and teacher of its own

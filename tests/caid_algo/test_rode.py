@@ -220,7 +220,7 @@ def test_beats_random_over_seeds(seed):
 
 
 def test_save_load_round_trip_with_the_clustering(tmp_path):
-    # test_contract.py checks predictions (through role re-selections), networks and counters; here the clustering
+    # test_algorithm_contract.py checks predictions (through role choices), networks, counters; here the clustering
     model = RODE(lambda: CoordinationGame(), seed=1, role_interval=2, role_action_spaces_update_start=30, **SMALL)
     model.learn(80)
     assert model.clustered

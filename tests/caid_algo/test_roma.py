@@ -239,7 +239,7 @@ def test_beats_random_on_contextual_coordination():
 
 
 def test_save_load_keeps_the_role_networks_and_their_noise(tmp_path):
-    # test_contract.py checks predictions, networks and counters; here what ROMA adds
+    # test_algorithm_contract.py checks predictions, networks and counters; here what ROMA adds
     model = ROMA(lambda: CoordinationGame(), seed=1, **SMALL)
     model.learn(60)
     model.save(tmp_path / "model")

@@ -76,7 +76,7 @@ def test_beats_random_on_contextual_coordination(cls):
 
 @pytest.mark.parametrize("cls", MODELS)
 def test_save_load_keeps_q_star_and_the_weighting(cls, tmp_path):
-    # test_contract.py checks predictions, networks and counters; here what Weighted QMIX adds
+    # test_algorithm_contract.py checks predictions, networks and counters; here what Weighted QMIX adds
     model = cls(lambda: CoordinationGame(), seed=1, alpha=0.3, central_mixing_embed_dim=16, **SMALL)
     model.learn(60)
     assert {"central_agent", "central_mixer"} <= set(model.target.keys())  # Q* has target copies
