@@ -81,6 +81,18 @@ class CAID(ValueDecomposition):
         return (pk.get("caid_d_model", TABLE2.caid_d_model), pk.get("caid_n_heads", TABLE2.caid_n_heads),
                 pk.get("caid_n_layers", TABLE2.caid_n_layers))  # fmt: skip
 
+    def _policy_kwargs_read(self) -> set[str]:
+        caid = {"caid_d_model", "caid_n_heads", "caid_n_layers"} if self._has_encoder() else set()
+        return super()._policy_kwargs_read() | caid
+
+    def _configuration(self) -> str:
+        return (f"CAID(mixer={self.mixer_name!r}, identities={self.identities!r}, "
+                f"contextual_state={self.contextual_state})")  # fmt: skip
+
+    def _has_encoder(self) -> bool:
+        """The encoder (and with it every CAID width) exists for c_hat in the mixer or for the decoder's identities."""
+        return self.contextual_state or self.identities in ("sampled", "greedy")
+
     def _mixer_state_dim(self) -> int:
         return self.dims.state_dim + (self._sizes()[0] if self.contextual_state else 0)
 
@@ -88,7 +100,7 @@ class CAID(ValueDecomposition):
         d = self.dims
         d_model, heads, layers = self._sizes()
         modules: dict[str, nn.Module] = {}
-        if self.contextual_state or self.identities in ("sampled", "greedy"):
+        if self._has_encoder():
             modules["encoder"] = ContextualStateEncoder(d.state_dim, d.obs_dim, d_model, heads, layers)
         if self.identities in ("sampled", "greedy"):
             modules["decoder"] = AgentIdentityDecoder(d.n_agents, d_model, heads, layers)

@@ -56,7 +56,7 @@ TABLE2 = Table2()
 #: the ``policy_kwargs`` keys (network sizes) and what reads each: the shared agent, the mixers, CAID.
 POLICY_KWARGS: dict[str, str] = {
     "rnn_hidden_dim": "the agent's GRU width",
-    "mixing_embed_dim": "the QMIX/QPLEX mixing width",
+    "mixing_embed_dim": "the QMIX mixing width",
     "hypernet_embed": "the QMIX/QPLEX hypernetwork width",
     "caid_d_model": "CAID's encoder/decoder width",
     "caid_n_heads": "CAID's attention heads (must divide caid_d_model)",

@@ -142,9 +142,28 @@ class ValueDecomposition(BaseMARLAlgorithm):
         self.train_every_episodes = self.train_every_episodes or self.hparams["n_envs"]
         self._last_target_episode, self._episodes_since_train = 0, 0
         self.replay_buffer = EpisodeReplayBuffer(self.buffer_size, self.seed)
+        self._check_policy_kwargs_read()
         self._setup_model()
 
     # ------------------------------------------------------------------ model
+    def _policy_kwargs_read(self) -> set[str]:
+        """The ``policy_kwargs`` keys this model reads: the agent's width and its mixer's (subclasses add theirs)."""
+        return {"rnn_hidden_dim", *self.mixer_class.size_keys}
+
+    def _check_policy_kwargs_read(self) -> None:
+        """A size the model would not read is an error, not a silent no-op (VDN has no mixing width to set)."""
+        read = self._policy_kwargs_read()
+        unread = sorted(set(self.policy_kwargs) - read)
+        if unread:
+            raise ValueError(
+                f"policy_kwargs has key(s) {unread} that {self._configuration()} does not read; "
+                f"it reads {sorted(read)}"
+            )
+
+    def _configuration(self) -> str:
+        """How error messages name this model (CAID adds its mixer and modes)."""
+        return type(self).__name__
+
     def _mixer_state_dim(self) -> int:
         return self.dims.state_dim
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import torch
 from torch import nn
 
@@ -16,6 +18,9 @@ class QMixer(nn.Module):
     :param mixing_embed_dim: hidden width of the mixer.
     :param hypernet_embed: hidden width of the weight hypernetworks.
     """
+
+    #: the ``policy_kwargs`` keys this mixer reads
+    size_keys: ClassVar[tuple[str, ...]] = ("mixing_embed_dim", "hypernet_embed")
 
     def __init__(
         self,

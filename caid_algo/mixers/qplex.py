@@ -6,6 +6,8 @@ hypernetworks of width 64, ``is_minus_one``, attention over the joint action).
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import torch
 from torch import nn
 
@@ -31,6 +33,8 @@ class QPLEXMixer(nn.Module):
     """
 
     needs_actions = True
+    #: the ``policy_kwargs`` keys this mixer reads (its width is ``hypernet_embed`` throughout)
+    size_keys: ClassVar[tuple[str, ...]] = ("hypernet_embed",)
 
     def __init__(
         self,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import torch
 from torch import nn
 
@@ -12,6 +14,9 @@ class VDNMixer(nn.Module):
     :param n_agents: n (unused, for a common constructor).
     :param state_dim: d (unused).
     """
+
+    #: the ``policy_kwargs`` keys this mixer reads: none, it has no parameters
+    size_keys: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, n_agents: int, state_dim: int, **_: int) -> None:
         super().__init__()

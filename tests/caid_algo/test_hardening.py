@@ -28,7 +28,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import cmarl_envs
-from caid_algo import CAID, QMIX, VDN
+from caid_algo import CAID, COLA, CWQMIX, OWQMIX, QMIX, QPLEX, RODE, ROMA, VDN
 from caid_algo.common import files
 from caid_algo.common.files import ModelFileError
 
@@ -260,6 +260,47 @@ BAD_ARGUMENTS = [
 def test_bad_constructor_arguments(kwargs, error, message):
     with pytest.raises(error, match=message):
         QMIX(lambda: CoordinationGame(), **{**SMALL, **kwargs})
+
+
+QMIX_SIZES = {"rnn_hidden_dim": 8, "mixing_embed_dim": 8, "hypernet_embed": 8}
+CAID_SIZES = {"caid_d_model": 8, "caid_n_heads": 2, "caid_n_layers": 1}
+UNREAD_SIZES = [
+    (QMIX, {}, {"caid_d_model": 16}, r"\['caid_d_model'\] that QMIX does not read; it reads \['hypernet_embed', "),
+    (VDN, {}, {"mixing_embed_dim": 16},
+     r"\['mixing_embed_dim'\] that VDN does not read; it reads \['rnn_hidden_dim'\]$"),
+    (QPLEX, {}, {"mixing_embed_dim": 16}, r"that QPLEX does not read; it reads \['hypernet_embed', 'rnn_hidden_dim'\]"),
+    (CAID, {"mixer": "vdn"}, {"hypernet_embed": 16}, r"\['hypernet_embed'\] that CAID\(mixer='vdn', "),
+    (CAID, {"identities": "none", "contextual_state": False}, {"caid_n_layers": 2},
+     r"\['caid_n_layers'\] that CAID\(mixer='qmix', identities='none', contextual_state=False\) does not read"),
+    (COLA, {}, {"caid_d_model": 16}, "that COLA does not read"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("cls", "kwargs", "sizes", "message"), UNREAD_SIZES, ids=lambda x: getattr(x, "__name__", ""))
+def test_a_size_the_model_does_not_read_is_refused(cls, kwargs, sizes, message):
+    # accepted and ignored, it would look like a setting that took effect
+    with pytest.raises(ValueError, match=message):
+        cls(lambda: CoordinationGame(), policy_kwargs=sizes, **kwargs, **SMALL)
+
+
+@pytest.mark.parametrize(
+    ("cls", "kwargs", "sizes"),
+    [(QMIX, {}, QMIX_SIZES), (VDN, {}, {"rnn_hidden_dim": 8}), (QPLEX, {}, {"rnn_hidden_dim": 8, "hypernet_embed": 8}),
+     (CAID, {}, {**QMIX_SIZES, **CAID_SIZES}), (CAID, {"mixer": "vdn"}, {"rnn_hidden_dim": 8, **CAID_SIZES}),
+     (CAID, {"identities": "index", "contextual_state": False}, QMIX_SIZES), (CWQMIX, {}, QMIX_SIZES),
+     (OWQMIX, {}, QMIX_SIZES), (COLA, {}, QMIX_SIZES), (ROMA, {}, QMIX_SIZES), (RODE, {}, QMIX_SIZES)],
+    ids=lambda x: getattr(x, "__name__", None),
+)  # fmt: skip
+def test_every_size_the_model_reads_takes_effect(cls, kwargs, sizes):
+    model = cls(lambda: CoordinationGame(), policy_kwargs=sizes, **kwargs, **SMALL)
+    grus = [m for m in model.agent.modules() if isinstance(m, torch.nn.GRUCell)]
+    assert grus and all(g.hidden_size == 8 for g in grus)
+    if "mixing_embed_dim" in sizes:
+        assert model.mixer.embed == 8 and model.mixer.hyper_w2[0].out_features == 8
+    if "hypernet_embed" in sizes and type(model.mixer).__name__ == "QPLEXMixer":
+        assert model.mixer.hyper_w[0].out_features == 8
+    if "caid_d_model" in sizes:
+        assert model.online["encoder"].state_proj.out_features == 8
 
 
 def test_numpy_integers_are_integers():
