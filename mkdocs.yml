@@ -63,6 +63,7 @@ nav:
       - RIIT: baselines/riit.md
       - ROMA: baselines/roma.md
       - RODE: baselines/rode.md
+      - Adding an algorithm: baselines/adding.md
   - Results: results.md
   - Benchmarks: benchmarks.md
   - Cluster: cluster.md

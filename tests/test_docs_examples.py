@@ -1,4 +1,4 @@
-"""The docs site's consumer pages and context page run as written: every ```python block, on its own.
+"""The docs site's consumer pages, context page and "Adding an algorithm" run as written: every ```python block, alone.
 
 A page's blocks skip, with the reason, where the consumer it documents is not installed
 (``REQUIRES``): RLlib is left out of the dev environment (``ray[rllib]`` pins an older
@@ -16,7 +16,7 @@ import warnings
 import pytest
 
 DOCS = pathlib.Path(__file__).parents[1] / "docs"
-PAGES = [DOCS / "contexts.md", *sorted((DOCS / "consumers").glob("*.md"))]
+PAGES = [DOCS / "contexts.md", DOCS / "baselines" / "adding.md", *sorted((DOCS / "consumers").glob("*.md"))]
 REQUIRES = {  # page -> modules its blocks import
     "rllib.md": ("ray.rllib",),
     "torchrl.md": ("torchrl",),
