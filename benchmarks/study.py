@@ -39,6 +39,8 @@ import os
 import signal
 import subprocess
 import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -227,13 +229,45 @@ def main() -> None:
     # one thread per run for every library the workers import (set before they start: spawned children inherit it)
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
         os.environ[var] = "1"
-    # `kill <runner>` must stop the runs too: SIGTERM's default would end this process alone and leave its workers
-    # training on, orphaned (and a restarted runner would train the same runs beside them); as an exception it
-    # leaves the `with` below, whose exit terminates the workers (each resumes from its last checkpoint)
+    sys.exit(run_all(jobs, args.jobs))
+
+
+def run_all(jobs: list[tuple[str, int, dict[str, Any]]], n_jobs: int) -> int:
+    """Train ``jobs``, ``n_jobs`` at a time, each in a fresh process; :return: the exit status.
+
+    A run that raises is reported and the others go on. A worker process that dies (the OOM killer,
+    a crash in a simulator) ends the runner with the runs it had in flight named: rerun it and they
+    resume from their checkpoints. (``multiprocessing.Pool`` would wait for a dead worker's result
+    forever.) A SIGTERM to the runner ends its workers too: SIGTERM's default would end this process
+    alone and leave them training on, orphaned, beside a restarted runner.
+    """
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
-    with mp.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
-        for line in pool.imap_unordered(worker, jobs):
-            print(line, flush=True)
+    executor = ProcessPoolExecutor(n_jobs, mp_context=mp.get_context("spawn"), max_tasks_per_child=1)
+    failed, finished = [], set()
+    try:
+        futures = {executor.submit(worker, job): run_name(job[0], job[1]) for job in jobs}
+        for future in as_completed(futures):
+            try:
+                print(future.result(), flush=True)
+                finished.add(futures[future])
+            except BrokenProcessPool:
+                # the executor has ended its other workers too; their runs resume as well
+                left = [name for name in futures.values() if name not in finished and name not in failed]
+                print(f"a worker process died (killed, or a crash in it); {len(left)} run(s) not finished: "
+                      f"{', '.join(left)}. Rerun the same command: the runs resume from their last checkpoints.",
+                      flush=True)  # fmt: skip
+                return 1
+            except Exception as e:  # noqa: BLE001  (one run's error is reported; the others go on)
+                failed.append(futures[future])
+                print(f"{futures[future]} failed: {type(e).__name__}: {e}", flush=True)
+    finally:
+        # ProcessPoolExecutor has no public way to stop a running task: end its processes, then shut it down
+        for process in list(getattr(executor, "_processes", {}).values()):
+            process.terminate()
+        executor.shutdown(wait=False, cancel_futures=True)
+    if failed:
+        print(f"{len(failed)} run(s) failed: {', '.join(failed)}", flush=True)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -1,4 +1,8 @@
-"""``benchmarks/study.py run``: a SIGTERM to the runner stops its worker processes too (none trains on orphaned)."""
+"""``benchmarks/study.py run``: a SIGTERM to the runner ends its workers; a worker that dies ends the runner.
+
+Neither leaves a process training on its own: an orphaned worker beside a restarted runner, or a runner
+waiting forever for a dead worker's result (as ``multiprocessing.Pool`` does).
+"""
 
 import os
 import signal
@@ -39,24 +43,51 @@ def wait_for(condition, what: str, limit: float = 120.0):
         time.sleep(0.2)
 
 
-@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc")
-def test_sigterm_to_the_runner_ends_its_workers(tmp_path):
+def start_runner(tmp_path):
     cmd = [sys.executable, str(ROOT / "benchmarks" / "study.py"), "run", "--cells", "pilot__qmix", "--seeds", "0",
            "--jobs", "1", "--budget", "100000", "--checkpoint-every", "2000", "--eval-every", "100000",
            "--results", str(tmp_path / "results"), "--checkpoints", str(tmp_path / "checkpoints")]  # fmt: skip
-    runner = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    workers: set[int] = set()
+    runner = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # the pool's worker is training once it wrote its first checkpoint
+    wait_for(lambda: (tmp_path / "checkpoints" / "pilot__qmix__s0").exists() or runner.poll() is not None,
+             "the first checkpoint")  # fmt: skip
+    assert runner.poll() is None, runner.stdout.read()
+    return runner, children(runner.pid)  # the worker (and multiprocessing's resource tracker, if any)
+
+
+def stop(runner, workers):
+    for pid in [runner.pid, *workers]:
+        if alive(pid):
+            os.kill(pid, signal.SIGKILL)
+    runner.wait()
+
+
+def training_workers(runner_pid: int) -> set[int]:
+    return {p for p in children(runner_pid) if "spawn_main" in Path(f"/proc/{p}/cmdline").read_text()}
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc")
+def test_sigterm_to_the_runner_ends_its_workers(tmp_path):
+    runner, workers = start_runner(tmp_path)
     try:
-        # the pool's worker is training once it wrote its first checkpoint
-        wait_for(lambda: (tmp_path / "checkpoints" / "pilot__qmix__s0").exists(), "the first checkpoint")
-        workers = children(runner.pid)  # the worker and multiprocessing's resource tracker
         assert workers
         os.kill(runner.pid, signal.SIGTERM)
         assert runner.wait(timeout=120) == 128 + signal.SIGTERM
         wait_for(lambda: not any(alive(w) for w in workers), "the workers to end")
     finally:
-        for pid in [runner.pid, *workers]:
-            if alive(pid):
-                os.kill(pid, signal.SIGKILL)
-        runner.wait()
+        stop(runner, workers)
     assert not (tmp_path / "results" / "pilot__qmix__s0.json").exists()
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc")
+def test_a_worker_that_dies_ends_the_runner_with_the_runs_named(tmp_path):
+    runner, workers = start_runner(tmp_path)
+    try:
+        (worker,) = training_workers(runner.pid)
+        os.kill(worker, signal.SIGKILL)  # as the OOM killer would
+        assert runner.wait(timeout=120) == 1
+        out = runner.stdout.read()
+        assert "a worker process died" in out and "1 run(s) not finished: pilot__qmix__s0" in out
+        wait_for(lambda: not any(alive(w) for w in workers), "the workers to end")
+    finally:
+        stop(runner, workers)
