@@ -96,18 +96,29 @@ def task_table(cells: dict[str, list[Run]], metric: str) -> list[str]:
     return lines
 
 
+def steps_label(x: float, _pos: int) -> str:
+    return f"{x / 1e6:g}M" if x >= 1e6 else f"{x / 1e3:g}k"
+
+
 def plot_task(ax_return, ax_metric, cells: dict[str, list[Run]], metric: str, title: str) -> None:
-    for label, runs in cells.items():
+    from matplotlib import colormaps
+    from matplotlib.ticker import FuncFormatter
+
+    # up to 20 distinct colours (the baselines plot has 11 algorithms; the default cycle repeats after 10)
+    palette = colormaps["tab10" if len(cells) <= 10 else "tab20"].colors
+    for i, (label, runs) in enumerate(cells.items()):
         if runs[0]["algo"] == "random":
             level = np.mean([r["final_train"]["return_mean"] for r in runs])
             ax_return.axhline(level, color="gray", linestyle="--", label="random policy")
             continue
         for ax, key in ((ax_return, "return_mean"), (ax_metric, metric)):
             x, mean, lo, hi = curve_band(runs, key)
-            (line,) = ax.plot(x, mean, label=f"{label} ({len(runs)} seeds)")
-            ax.fill_between(x, lo, hi, alpha=0.2, color=line.get_color())
+            color = palette[i % len(palette)]
+            ax.plot(x, mean, label=f"{label} ({len(runs)} seeds)", color=color)
+            ax.fill_between(x, lo, hi, alpha=0.2, color=color)
     for ax, ylabel in ((ax_return, "greedy return"), (ax_metric, metric.removesuffix("_mean"))):
         ax.set_title(title)
+        ax.xaxis.set_major_formatter(FuncFormatter(steps_label))
         ax.set_xlabel("env steps")
         ax.set_ylabel(f"{ylabel} (train contexts)")
         ax.grid(alpha=0.3)
