@@ -233,7 +233,7 @@ def main() -> None:
 
 
 def run_all(jobs: list[tuple[str, int, dict[str, Any]]], n_jobs: int) -> int:
-    """Train ``jobs``, ``n_jobs`` at a time, each in a fresh process; :return: the exit status.
+    """Train ``jobs``, ``n_jobs`` at a time, each in a fresh process (on Python 3.11+); :return: the exit status.
 
     A run that raises is reported and the others go on. A worker process that dies (the OOM killer,
     a crash in a simulator) ends the runner with the runs it had in flight named: rerun it and they
@@ -242,7 +242,9 @@ def run_all(jobs: list[tuple[str, int, dict[str, Any]]], n_jobs: int) -> int:
     alone and leave them training on, orphaned, beside a restarted runner.
     """
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
-    executor = ProcessPoolExecutor(n_jobs, mp_context=mp.get_context("spawn"), max_tasks_per_child=1)
+    # a fresh process per run (Python 3.11+; 3.10's executor reuses its processes from run to run)
+    fresh = {"max_tasks_per_child": 1} if sys.version_info >= (3, 11) else {}
+    executor = ProcessPoolExecutor(n_jobs, mp_context=mp.get_context("spawn"), **fresh)
     failed, finished = [], set()
     try:
         futures = {executor.submit(worker, job): run_name(job[0], job[1]) for job in jobs}
