@@ -236,10 +236,11 @@ def run_all(jobs: list[tuple[str, int, dict[str, Any]]], n_jobs: int) -> int:
     """Train ``jobs``, ``n_jobs`` at a time, each in a fresh process (on Python 3.11+); :return: the exit status.
 
     A run that raises is reported and the others go on. A worker process that dies (the OOM killer,
-    a crash in a simulator) ends the runner with the runs it had in flight named: rerun it and they
-    resume from their checkpoints. (``multiprocessing.Pool`` would wait for a dead worker's result
-    forever.) A SIGTERM to the runner ends its workers too: SIGTERM's default would end this process
-    alone and leave them training on, orphaned, beside a restarted runner.
+    a crash in a simulator) ends the runner, and with it the other workers, naming every run not
+    finished: rerun it and they resume from their checkpoints. (``multiprocessing.Pool`` would wait
+    for a dead worker's result forever.) A SIGTERM to the runner ends its workers too: SIGTERM's
+    default would end this process alone and leave them training on, orphaned, beside a restarted
+    runner.
     """
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     # a fresh process per run (Python 3.11+; 3.10's executor reuses its processes from run to run)

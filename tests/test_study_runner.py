@@ -47,11 +47,13 @@ def start_runner(tmp_path):
     cmd = [sys.executable, str(ROOT / "benchmarks" / "study.py"), "run", "--cells", "pilot__qmix", "--seeds", "0",
            "--jobs", "1", "--budget", "100000", "--checkpoint-every", "2000", "--eval-every", "100000",
            "--results", str(tmp_path / "results"), "--checkpoints", str(tmp_path / "checkpoints")]  # fmt: skip
-    runner = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # its output (and its workers') to a file: a pipe nobody reads while it runs could fill and stall it
+    with open(tmp_path / "runner.log", "w") as log:
+        runner = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
     # the pool's worker is training once it wrote its first checkpoint
     wait_for(lambda: (tmp_path / "checkpoints" / "pilot__qmix__s0").exists() or runner.poll() is not None,
              "the first checkpoint")  # fmt: skip
-    assert runner.poll() is None, runner.stdout.read()
+    assert runner.poll() is None, (tmp_path / "runner.log").read_text()
     return runner, children(runner.pid)  # the worker (and multiprocessing's resource tracker, if any)
 
 
@@ -86,7 +88,7 @@ def test_a_worker_that_dies_ends_the_runner_with_the_runs_named(tmp_path):
         (worker,) = training_workers(runner.pid)
         os.kill(worker, signal.SIGKILL)  # as the OOM killer would
         assert runner.wait(timeout=120) == 1
-        out = runner.stdout.read()
+        out = (tmp_path / "runner.log").read_text()
         assert "a worker process died" in out and "1 run(s) not finished: pilot__qmix__s0" in out
         wait_for(lambda: not any(alive(w) for w in workers), "the workers to end")
     finally:

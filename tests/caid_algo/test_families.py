@@ -33,7 +33,7 @@ def ids(cls):
 
 
 def check_trained(model, steps):
-    kwargs, stats = ALGORITHMS[type(model)]
+    _, stats = ALGORITHMS[type(model)]
     assert model.num_timesteps >= steps and model.n_updates >= 1
     values = model.logger.name_to_value
     for key in stats:
@@ -43,8 +43,7 @@ def check_trained(model, steps):
 def check_acts_within_masks(model, venv):
     obs, _ = venv.reset(seed=1)
     actions, _ = model.predict(obs, deterministic=True)
-    n_envs, n_agents = actions.shape
-    assert n_agents == model.dims.n_agents
+    assert actions.shape == (venv.num_envs, model.dims.n_agents)
     chosen = np.take_along_axis(obs["action_mask"], actions[..., None], axis=-1)
     assert np.all(chosen == 1)
 
