@@ -24,7 +24,7 @@ __all__ = ["RODE", "RODE_DEFAULTS"]
 
 #: the authors' defaults (``src/config/algs/rode.yaml`` of github.com/TonghanWang/RODE)
 RODE_DEFAULTS: dict[str, int] = {
-    "n_role_clusters": 5,  # n_role_clusters (k of the k-means)
+    "n_role_clusters": 5,  # n_role_clusters (k of the k-means; fewer where the env has fewer actions)
     "role_interval": 5,  # role_interval (c: a role is re-selected every c steps)
     "action_latent_dim": 20,  # action_latent_dim (D, the width of z_a and of the role representations)
     "state_latent_dim": 32,  # state_latent_dim (S, the forward model's observation latent)
@@ -45,7 +45,8 @@ class RODE(ValueDecomposition):
       from the start by predicting each agent's next observation and the reward, in their own step after
       each TD step, until the clustering.
     - After ``role_action_spaces_update_start`` env steps, k-means on ``z_a`` splits the actions into
-      ``K = min(n_role_clusters, n_actions)`` role action spaces, once (as the authors, who never redo it);
+      ``K = n_role_clusters`` role action spaces (by default the authors' 5, or the number of actions where
+      that is fewer), once (as the authors, who never redo it);
       the role representations become the mean ``z`` of their actions, the targets are copied and the
       exploration anneal restarts (the authors' epsilon reset).
     - Every ``role_interval`` steps each agent picks a role, epsilon-greedy on
@@ -62,7 +63,8 @@ class RODE(ValueDecomposition):
     :data:`RODE_DEFAULTS` (the authors' ``rode.yaml``) for RODE's own parts. See docs/baselines/rode.md.
 
     :param env: see :class:`~caid_algo.common.off_policy.ValueDecomposition`.
-    :param n_role_clusters: k of the k-means (>= 1; capped at the number of actions).
+    :param n_role_clusters: k of the k-means, from 1 to the env's number of actions (k-means needs an action
+        per cluster); ``None``: the authors' 5, or the number of actions where the env has fewer.
     :param role_interval: c, the steps between role selections (>= 1).
     :param action_latent_dim: D, the width of the action and role representations.
     :param state_latent_dim: S, the forward model's observation latent width.
@@ -75,15 +77,16 @@ class RODE(ValueDecomposition):
     def __init__(
         self,
         env: EnvLike | None,
-        n_role_clusters: int = RODE_DEFAULTS["n_role_clusters"],
+        n_role_clusters: int | None = None,
         role_interval: int = RODE_DEFAULTS["role_interval"],
         action_latent_dim: int = RODE_DEFAULTS["action_latent_dim"],
         state_latent_dim: int = RODE_DEFAULTS["state_latent_dim"],
         role_action_spaces_update_start: int = RODE_DEFAULTS["role_action_spaces_update_start"],
         **kwargs: Any,
     ) -> None:
+        k = None if n_role_clusters is None else check_int("n_role_clusters", n_role_clusters, low=1)
         self._rode = {
-            "n_role_clusters": check_int("n_role_clusters", n_role_clusters, low=1),
+            "n_role_clusters": k,
             "role_interval": check_int("role_interval", role_interval, low=1),
             "action_latent_dim": check_int("action_latent_dim", action_latent_dim, low=1),
             "state_latent_dim": check_int("state_latent_dim", state_latent_dim, low=1),
@@ -99,11 +102,17 @@ class RODE(ValueDecomposition):
     # ------------------------------------------------------------------ model
     @property
     def n_roles(self) -> int:
-        """K: ``n_role_clusters``, at most the number of actions (k-means needs a point per cluster)."""
-        return min(self._rode["n_role_clusters"], self.dims.n_actions)
+        """K: ``n_role_clusters``, or where that was left ``None`` the authors' 5 capped at the number of actions."""
+        k = self._rode["n_role_clusters"]
+        return min(RODE_DEFAULTS["n_role_clusters"], self.dims.n_actions) if k is None else k
 
     def _build_agent(self, base_input_dim: int, hidden_dim: int) -> RODEAgent:
         r = self._rode
+        if r["n_role_clusters"] is not None and r["n_role_clusters"] > self.dims.n_actions:
+            raise ValueError(
+                f"n_role_clusters must be at most the env's number of actions ({self.dims.n_actions}; k-means "
+                f"needs an action per cluster), got {r['n_role_clusters']}; None takes min(5, n_actions)"
+            )
         return RODEAgent(base_input_dim, hidden_dim, self.dims.n_actions, self.n_roles, r["action_latent_dim"],
                          r["role_interval"])  # fmt: skip
 

@@ -28,7 +28,7 @@ def test_defaults_are_the_authors():
     assert RODE_DEFAULTS == {"n_role_clusters": 5, "role_interval": 5, "action_latent_dim": 20,
                              "state_latent_dim": 32, "role_action_spaces_update_start": 50_000}  # fmt: skip
     model = RODE(lambda: CoordinationGame(), seed=0, **SMALL)
-    assert model.n_roles == 3  # 5 clusters capped at the game's 3 actions
+    assert model.n_roles == 3 and model.hparams["n_role_clusters"] is None  # None: the authors' 5, capped at 3 actions
     assert model.agent.role_interval == 5 and model.agent.hidden_dim == 2 * 64 + 2
     assert model.online["action_model"].action_encoder[-1].out_features == 20
     assert not model.clustered and torch.equal(model.role_action_spaces, torch.ones(3, 3))
@@ -238,6 +238,8 @@ def test_helpful_errors():
     make = lambda: CoordinationGame()  # noqa: E731
     with pytest.raises(ValueError, match="n_role_clusters must be an integer >= 1, got 0"):
         RODE(make, n_role_clusters=0)
+    with pytest.raises(ValueError, match=r"n_role_clusters must be at most the env's number of actions \(3;.*got 4"):
+        RODE(make, n_role_clusters=4)  # k-means over 3 actions cannot make 4 roles; refused, not clipped to 3
     with pytest.raises(TypeError, match="role_interval"):
         RODE(make, role_interval=2.5)
     with pytest.raises(ValueError, match="role_action_spaces_update_start"):
