@@ -66,7 +66,8 @@ class Cell:
     :param algo_kwargs: constructor arguments beyond Table 2.
     :param env_kwargs: env arguments (``context_distribution`` is set by the runner).
     :param metric: the episode statistic shown beside the return (success or win rate).
-    :param group: ``pilot``, ``physics``, ``skirmish`` or ``baselines`` (issue 13: every algorithm on balance).
+    :param group: ``pilot``, ``physics``, ``skirmish``, ``baselines`` (issue 13: every algorithm on balance) or
+        ``diagnostics`` (one-seed runs that test an explanation of a result; kept out of the across-task table).
     """
 
     task: str
@@ -95,6 +96,10 @@ def _cells() -> dict[str, Cell]:
         "passage__qmix": Cell("passage", passage, "QMIX", "QMIX", m, env_kwargs={"permute_agents": True}),
         "passage__caid": Cell("passage", passage, "CAID", "CAID", m, env_kwargs={"permute_agents": True}),
         "passage__random": Cell("passage", passage, RANDOM, "random", 0, env_kwargs={"permute_agents": True}),
+        # Table 2 counts target copies in episodes: passage's 500-step episodes give 10 copies in 1M steps
+        # (balance ~50); 40 episodes puts the copies as many env steps apart as on balance, where QMIX learns
+        "passage__qmix_target40": Cell("passage", passage, "QMIX", "QMIX(target_update_interval=40)", m,
+                                       {"target_update_interval": 40}, {"permute_agents": True}, group="diagnostics"),
         # the pilot: what the paper leaves open (the regulator's start, the target pass's identities)
         "pilot__caid_default": Cell("balance", balance, "CAID", 'CAID(regulator_init="default")', 200_000,
                                     {"regulator_init": "default", "target_identities": "sampled"}, group="pilot"),

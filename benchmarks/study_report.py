@@ -208,7 +208,7 @@ def progress_table(runs: list[Run], planned: int) -> list[str]:
     lines = ["| group | cell | setting | budget | seeds done | of |", "|---|---|---|---|---|---|"]
     for name, cell in study.CELLS.items():
         seeds = sorted(r["seed"] for r in runs if r["cell"] == name)
-        want = 2 if cell.group == "pilot" else planned
+        want = {"pilot": 2, "diagnostics": 1}.get(cell.group, planned)
         done = ", ".join(map(str, seeds)) or "none"
         lines.append(f"| {cell.group} | `{name}` | {cell.label} | {cell.steps:,} | {done} | {want} |")
     return lines
@@ -281,7 +281,7 @@ def report(results: Path, docs: Path, planned: int = 3) -> None:
         *progress_table(runs, planned),
         "",
     ]
-    order = ("physics", "skirmish", "baselines", "pilot")
+    order = ("physics", "skirmish", "baselines", "pilot", "diagnostics")
     for group in sorted(groups, key=lambda g: order.index(g) if g in order else len(order)):
         tasks = groups[group]
         fig, axes = plt.subplots(2, len(tasks), figsize=(5.5 * len(tasks), 7), squeeze=False)
@@ -298,7 +298,7 @@ def report(results: Path, docs: Path, planned: int = 3) -> None:
             budget = f"{', '.join(f'{b:,}' for b in budgets)} env steps" if budgets else "no trained run yet"
             lines += [f"### {task}", "", f"`{env_id}`, {budget}.", ""]
             lines += task_table(cells, metrics_of[task]) + [""]
-    everything = {t: c for g, ts in groups.items() if g not in ("pilot", "baselines") for t, c in ts.items()}
+    everything = {t: c for g, ts in groups.items() if g in ("physics", "skirmish") for t, c in ts.items()}
     lines += ["## Across tasks: CAID against QMIX", "", *aggregate_table(everything), ""]
     lines += ["## Skirmish calibration against SMACv2", "", *calibration_table(everything), ""]
     lines += tsne_section(docs)
