@@ -96,10 +96,12 @@ def _cells() -> dict[str, Cell]:
         "passage__qmix": Cell("passage", passage, "QMIX", "QMIX", m, env_kwargs={"permute_agents": True}),
         "passage__caid": Cell("passage", passage, "CAID", "CAID", m, env_kwargs={"permute_agents": True}),
         "passage__random": Cell("passage", passage, RANDOM, "random", 0, env_kwargs={"permute_agents": True}),
-        # Table 2 counts target copies in episodes: passage's 500-step episodes give 10 copies in 1M steps
-        # (balance ~50); 40 episodes puts the copies as many env steps apart as on balance, where QMIX learns
-        "passage__qmix_target40": Cell("passage", passage, "QMIX", "QMIX(target_update_interval=40)", m,
-                                       {"target_update_interval": 40}, {"permute_agents": True}, group="diagnostics"),
+        # Table 2 counts updates and target copies in episodes: in 1M steps passage's 500-step episodes give
+        # QMIX ~234 updates and 10 copies, balance's ~100-step ones ~1,250 and 50 (where QMIX learns); this
+        # cell gives passage balance's schedule (~1,000 updates, 50 copies, ~20 updates per copy)
+        "passage__qmix_balance_schedule": Cell(
+            "passage", passage, "QMIX", "QMIX(target_update_interval=40, train_every_episodes=2)", m,
+            {"target_update_interval": 40, "train_every_episodes": 2}, {"permute_agents": True}, group="diagnostics"),
         # the pilot: what the paper leaves open (the regulator's start, the target pass's identities)
         "pilot__caid_default": Cell("balance", balance, "CAID", 'CAID(regulator_init="default")', 200_000,
                                     {"regulator_init": "default", "target_identities": "sampled"}, group="pilot"),
