@@ -125,13 +125,20 @@ def plot_task(ax_return, ax_metric, cells: dict[str, list[Run]], metric: str, ti
     ax_return.legend(fontsize=7)
 
 
-def scores(runs_by_task: dict[str, dict[str, list[Run]]], split: str, kind: str) -> dict[str, np.ndarray]:
-    """``label -> [seeds, tasks]`` scores in [0, 1] on the tasks where every compared label ran.
+def compared_tasks(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: int) -> list[str]:
+    """The tasks where every compared label has at least ``min_seeds`` runs (rliable needs as many per task)."""
+    return [t for t, cells in runs_by_task.items() if all(len(cells.get(lbl, [])) >= min_seeds for lbl in COMPARED)]
+
+
+def scores(
+    runs_by_task: dict[str, dict[str, list[Run]]], split: str, kind: str, min_seeds: int = 1
+) -> dict[str, np.ndarray]:
+    """``label -> [seeds, tasks]`` scores in [0, 1] on the tasks where every compared label has ``min_seeds`` runs.
 
     ``kind="metric"``: the task's success or win rate. ``kind="return"``: the return normalised
     per task by the random policy (0) and the best final return any run of that task reached (1).
     """
-    tasks = [t for t, cells in runs_by_task.items() if all(lbl in cells for lbl in COMPARED)]
+    tasks = compared_tasks(runs_by_task, min_seeds)
     seeds = min(len(runs_by_task[t][lbl]) for t in tasks for lbl in COMPARED) if tasks else 0
     out: dict[str, np.ndarray] = {}
     for label in COMPARED:
@@ -151,22 +158,27 @@ def scores(runs_by_task: dict[str, dict[str, list[Run]]], split: str, kind: str)
     return out
 
 
-def aggregate_table(runs_by_task: dict[str, dict[str, list[Run]]]) -> list[str]:
+def aggregate_table(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: int) -> list[str]:
+    """IQM and probability of improvement over the tasks where CAID and QMIX both have ``min_seeds`` runs."""
     from rliable import library as rly
     from rliable import metrics
 
-    tasks = [t for t, cells in runs_by_task.items() if all(lbl in cells for lbl in COMPARED)]
+    tasks = compared_tasks(runs_by_task, min_seeds)
+    waiting = [f"`{t}` ({', '.join(f'{lbl} {len(c.get(lbl, []))}' for lbl in COMPARED)})"
+               for t, c in runs_by_task.items() if t not in tasks and all(lbl in c for lbl in COMPARED)]  # fmt: skip
+    left_out = [f"Left out until both have {min_seeds} seeds: {', '.join(waiting)}.", ""] if waiting else []
     if not tasks:
-        return ["No task has both CAID and QMIX runs yet."]
+        return [f"No task has {min_seeds} seeds of both CAID and QMIX yet.", "", *left_out]
     lines = [
         f"Tasks: {', '.join(f'`{t}`' for t in tasks)}; seeds per task: the fewest any of the two has.",
         "",
+        *left_out,
         "| score | split | IQM, CAID | IQM, QMIX | P(CAID > QMIX) |",
         "|---|---|---|---|---|",
     ]
     for kind, name in (("metric", "success / win rate"), ("return", "normalised return")):
         for split in ("final_train", "final_test"):
-            s = scores(runs_by_task, split, kind)
+            s = scores(runs_by_task, split, kind, min_seeds)
             if s[COMPARED[0]].shape[0] < 2:
                 continue
             point, interval = rly.get_interval_estimates(
@@ -299,7 +311,7 @@ def report(results: Path, docs: Path, planned: int = 3) -> None:
             lines += [f"### {task}", "", f"`{env_id}`, {budget}.", ""]
             lines += task_table(cells, metrics_of[task]) + [""]
     everything = {t: c for g, ts in groups.items() if g in ("physics", "skirmish") for t, c in ts.items()}
-    lines += ["## Across tasks: CAID against QMIX", "", *aggregate_table(everything), ""]
+    lines += ["## Across tasks: CAID against QMIX", "", *aggregate_table(everything, planned), ""]
     lines += ["## Skirmish calibration against SMACv2", "", *calibration_table(everything), ""]
     lines += tsne_section(docs)
     if NOTES.exists():
