@@ -1,0 +1,56 @@
+"""``benchmarks/study_report.py``: which tasks enter the across-task table (rliable needs as many seeds per task)."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+pytest.importorskip("rliable")
+
+
+@pytest.fixture(scope="module")
+def report():
+    spec = importlib.util.spec_from_file_location("study_report", ROOT / "benchmarks" / "study_report.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["study_report"] = module
+    spec.loader.exec_module(module)  # type: ignore[union-attr]
+    module.REPS = 200  # a small bootstrap: the test checks the selection, not the intervals
+    return module
+
+
+def run(label: str, seed: int, ret: float, metric: float = 0.0) -> dict:
+    final = {"return_mean": ret, "success_mean": metric}
+    return {"label": label, "seed": seed, "metric": "success_mean", "final_train": final, "final_test": final}
+
+
+def tasks_of(seeds: dict[str, tuple[int, int]]) -> dict:
+    """``task -> (CAID seeds, QMIX seeds)`` as runs, with a random-policy floor of 0."""
+    out = {}
+    for task, (n_caid, n_qmix) in seeds.items():
+        out[task] = {"random": [run("random", 0, 0.0)]}
+        if n_caid:
+            out[task]["CAID"] = [run("CAID", s, 20.0 + s) for s in range(n_caid)]
+        if n_qmix:
+            out[task]["QMIX"] = [run("QMIX", s, 9.0 + s) for s in range(n_qmix)]
+    return out
+
+
+def test_a_task_short_of_seeds_is_left_out_not_cutting_the_others(report):
+    by_task = tasks_of({"balance": (3, 3), "protoss": (1, 1), "zerg": (0, 2)})
+    assert report.compared_tasks(by_task, 3) == ["balance"]
+    s = report.scores(by_task, "final_train", "return", 3)
+    assert s["CAID"].shape == s["QMIX"].shape == (3, 1)  # balance's three seeds, not protoss's one
+    lines = report.aggregate_table(by_task, 3)
+    assert lines[0].startswith("Tasks: `balance`;")
+    assert any("Left out until both have 3 seeds: `protoss` (CAID 1, QMIX 1)." in line for line in lines)
+    assert not any("zerg" in line for line in lines)  # no CAID planned or run there: not "waiting"
+    rows = [line for line in lines if line.startswith("| normalised return |")]
+    assert len(rows) == 2 and rows[0].endswith("| 1.00 [1.00, 1.00] |")  # CAID 20-22, QMIX 9-11: every pair wins
+
+
+def test_no_task_with_enough_seeds_says_so(report):
+    lines = report.aggregate_table(tasks_of({"balance": (2, 3)}), 3)
+    assert lines[0] == "No task has 3 seeds of both CAID and QMIX yet."
+    assert "`balance` (CAID 2, QMIX 3)" in lines[2]
