@@ -96,9 +96,9 @@ def _cells() -> dict[str, Cell]:
         "passage__qmix": Cell("passage", passage, "QMIX", "QMIX", m, env_kwargs={"permute_agents": True}),
         "passage__caid": Cell("passage", passage, "CAID", "CAID", m, env_kwargs={"permute_agents": True}),
         "passage__random": Cell("passage", passage, RANDOM, "random", 0, env_kwargs={"permute_agents": True}),
-        # Table 2 counts updates and target copies in episodes: in 1M steps passage's 500-step episodes give
-        # QMIX ~234 updates and 10 copies, balance's ~100-step ones ~1,250 and 50 (where QMIX learns); this
-        # cell gives passage balance's schedule (~1,000 updates, 50 copies, ~20 updates per copy)
+        # Table 2 counts updates and target copies in episodes: in 1M steps passage's 500-step episodes gave
+        # QMIX 233 updates and 9 copies, balance's ~100-step ones 1,254-1,262 and 50 (read from the final
+        # models); this cell gives passage balance's schedule (seed 0: 936 updates, 49 copies)
         "passage__qmix_balance_schedule": Cell(
             "passage", passage, "QMIX", "QMIX(target_update_interval=40, train_every_episodes=2)", m,
             {"target_update_interval": 40, "train_every_episodes": 2}, {"permute_agents": True}, group="diagnostics"),

@@ -1,10 +1,12 @@
 """What a trained value-decomposition model's Q-values say about its greedy policy (the passage failure).
 
-For one saved QMIX/VDN/QPLEX model, plays greedy episodes on ``"train"`` contexts and reports, per
+For one saved QMIX or VDN model (mixers that read the agents' utilities and the state; QPLEX's also
+reads the actions and is not covered), plays greedy episodes on ``"train"`` contexts and reports, per
 episode and over all of them:
 
 - how state-dependent the greedy policy is: the share of agent-steps taking each agent's most
-  common action (1.0: a fixed action whatever the observation);
+  common action (1.0: a fixed action whatever the observation), and the action most agent-steps
+  take with its share;
 - the agents' utilities ``Q_i``: their range, and their spread over the actions at a step (max - min);
 - the mixer's ``Q_tot`` of the greedy joint action against the realised discounted return from
   that step (``gamma`` of the model), at the first, middle and last steps and as a mean ratio.
@@ -29,7 +31,7 @@ import caid_algo
 import cmarl_envs  # noqa: F401  (registers the ids)
 
 
-def greedy_episode(model: caid_algo.QMIX, env: gymnasium.Env, seed: int) -> dict[str, np.ndarray]:
+def greedy_episode(model: caid_algo.QMIX | caid_algo.VDN, env: gymnasium.Env, seed: int) -> dict[str, np.ndarray]:
     """One greedy episode: agent utilities ``[T, n, A]``, greedy actions ``[T, n]``, ``Q_tot`` and rewards ``[T]``."""
     obs, _ = env.reset(seed=seed)
     n = obs["obs"].shape[0]
@@ -43,11 +45,8 @@ def greedy_episode(model: caid_algo.QMIX, env: gymnasium.Env, seed: int) -> dict
             q = q.masked_fill(torch.as_tensor(obs["action_mask"][None] == 0), -torch.inf)
             a = q.argmax(-1)  # [1, n]
             chosen = q.gather(-1, a[..., None])[..., 0]
-            if "mixer" in model.online:
-                s = torch.as_tensor(obs["state"][None, None], dtype=torch.float32)
-                q_tot.append(float(model.online["mixer"](chosen[:, None], s).reshape(-1)[0]))
-            else:  # VDN
-                q_tot.append(float(chosen.sum()))
+            s = torch.as_tensor(obs["state"][None, None], dtype=torch.float32)
+            q_tot.append(float(model.online["mixer"](chosen[:, None], s).reshape(-1)[0]))
             utilities.append(q[0].numpy().copy())
             actions.append(a[0].numpy().copy())
             obs, r, terminated, truncated, _ = env.step(a[0].numpy())
@@ -70,6 +69,7 @@ def summarise(ep: dict[str, np.ndarray], gamma: float) -> dict[str, float]:
     acts, u = ep["actions"], ep["utilities"]
     finite = np.where(np.isfinite(u), u, np.nan)
     top_share = np.mean([np.unique(acts[:, i], return_counts=True)[1].max() / len(acts) for i in range(acts.shape[1])])
+    values, counts = np.unique(acts, return_counts=True)
     g = discounted_returns(ep["rewards"], gamma)
     mid = len(g) // 2
     return {
@@ -77,6 +77,8 @@ def summarise(ep: dict[str, np.ndarray], gamma: float) -> dict[str, float]:
         "return": float(ep["rewards"].sum()),
         "reward_per_step": float(ep["rewards"].mean()),
         "most_common_action_share": float(top_share),
+        "modal_action": int(values[counts.argmax()]),
+        "modal_action_share": float(counts.max() / acts.size),
         "utility_min": float(np.nanmin(finite)),
         "utility_max": float(np.nanmax(finite)),
         "utility_spread_over_actions": float(np.nanmean(np.nanmax(finite, -1) - np.nanmin(finite, -1))),
@@ -91,7 +93,7 @@ def summarise(ep: dict[str, np.ndarray], gamma: float) -> dict[str, float]:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", type=Path, required=True)
-    p.add_argument("--algo", default="QMIX", choices=["QMIX", "VDN", "QPLEX"])
+    p.add_argument("--algo", default="QMIX", choices=["QMIX", "VDN"])
     p.add_argument("--env-id", default="cmarl_envs/Passage-v0")
     p.add_argument("--episodes", type=int, default=5)
     p.add_argument("--seed", type=int, default=1000)
@@ -101,9 +103,10 @@ def main() -> None:
     model = getattr(caid_algo, args.algo).load(args.model)
     env = gymnasium.make(args.env_id, permute_agents=True, context_distribution="train")
     rows = [summarise(greedy_episode(model, env, args.seed + i), model.hparams["gamma"]) for i in range(args.episodes)]
-    mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "modal_action"}  # an id, not a number
     for k, v in mean.items():
         print(f"{k:30s} {v:12.3f}")
+    print(f"{'modal_action per episode':30s} {[r['modal_action'] for r in rows]}")
     if args.out:
         tmp = args.out.with_suffix(".tmp")
         tmp.write_text(json.dumps({"model": str(args.model), "episodes": rows, "mean": mean}, indent=1))

@@ -131,7 +131,7 @@ def compared_tasks(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: int
 
 
 def scores(
-    runs_by_task: dict[str, dict[str, list[Run]]], split: str, kind: str, min_seeds: int = 1
+    runs_by_task: dict[str, dict[str, list[Run]]], split: str, kind: str, min_seeds: int
 ) -> dict[str, np.ndarray]:
     """``label -> [seeds, tasks]`` scores in [0, 1] on the tasks where every compared label has ``min_seeds`` runs.
 

@@ -20,8 +20,8 @@ def report():
     return module
 
 
-def run(label: str, seed: int, ret: float, metric: float = 0.0) -> dict:
-    final = {"return_mean": ret, "success_mean": metric}
+def run(label: str, seed: int, ret: float) -> dict:
+    final = {"return_mean": ret, "success_mean": 0.0}
     return {"label": label, "seed": seed, "metric": "success_mean", "final_train": final, "final_test": final}
 
 

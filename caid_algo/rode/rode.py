@@ -109,9 +109,10 @@ class RODE(ValueDecomposition):
     def _build_agent(self, base_input_dim: int, hidden_dim: int) -> RODEAgent:
         r = self._rode
         if r["n_role_clusters"] is not None and r["n_role_clusters"] > self.dims.n_actions:
+            default = RODE_DEFAULTS["n_role_clusters"]
             raise ValueError(
                 f"n_role_clusters must be at most the env's number of actions ({self.dims.n_actions}; k-means "
-                f"needs an action per cluster), got {r['n_role_clusters']}; None takes min(5, n_actions)"
+                f"needs an action per cluster), got {r['n_role_clusters']}; None takes min({default}, n_actions)"
             )
         return RODEAgent(base_input_dim, hidden_dim, self.dims.n_actions, self.n_roles, r["action_latent_dim"],
                          r["role_interval"])  # fmt: skip
