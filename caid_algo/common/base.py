@@ -118,6 +118,11 @@ class BaseMARLAlgorithm(ABC):
         """Subclass hook: more constructor arguments to save."""
         return {}
 
+    @classmethod
+    def _hparams_from_file(cls, hparams: dict[str, Any], dims: JointDims, format_version: int) -> dict[str, Any]:
+        """Subclass hook: the constructor arguments of a file of an older format, as this version reads them."""
+        return hparams
+
     @abstractmethod
     def _setup_model(self) -> None:
         """Build the networks, their target copies and the optimiser (see the class docstring)."""
@@ -406,7 +411,7 @@ class BaseMARLAlgorithm(ABC):
             (``context_distribution``, ``max_cycles``, ...) only warn: evaluating out of distribution is normal.
         :raises FileNotFoundError: if there is no file.
         :raises caid_algo.common.files.ModelFileError: (a ``ValueError``) if the file is damaged, of an older
-            format, of another algorithm (the message says which ``load`` to use) or inconsistent.
+            format than 2, of another algorithm (the message says which ``load`` to use) or inconsistent.
         :raises ValueError: if ``env``'s spaces differ from the saved ones, or its task does (see above).
         """
         path = check_path("path", path)

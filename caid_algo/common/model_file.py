@@ -1,9 +1,9 @@
-"""The model file (format 2): one zip of data only, nothing in it is unpickled.
+"""The model file (format 3): one zip of data only, nothing in it is unpickled.
 
 =====================  ===========================================================================
 member                 content
 =====================  ===========================================================================
-``data.json``          ``format`` (``"caid_algo.model"``), ``format_version`` (2), ``class``,
+``data.json``          ``format`` (``"caid_algo.model"``), ``format_version`` (3), ``class``,
                        ``hparams`` (constructor arguments), ``dims`` (network sizes), ``counters``,
                        ``env`` (task id and context settings, :mod:`~caid_algo.common.task_info`),
                        ``resume`` (``at_boundary``, ``n_envs``), ``versions``
@@ -13,7 +13,11 @@ member                 content
                        ``torch.load(weights_only=True)``
 =====================  ===========================================================================
 
-Format 1 (before issue 12) held a pickled ``resume.pkl``; it is refused, never unpickled.
+Format 2 has the same members. It is still read: a format 2 RODE file may hold an
+``n_role_clusters`` above the env's number of actions, which RODE then clipped without a word
+(it now refuses it), so :meth:`RODE._hparams_from_file <caid_algo.rode.RODE._hparams_from_file>`
+reads it as the ``min(n_role_clusters, n_actions)`` roles it trained with. Format 1 (before
+issue 12) held a pickled ``resume.pkl``; it is refused, never unpickled.
 """
 
 from __future__ import annotations
@@ -27,7 +31,8 @@ import torch
 from caid_algo.common.files import ModelFileError, ZipReader, read_json
 
 FORMAT = "caid_algo.model"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+READ_VERSIONS = (2, 3)  # the formats load() reads; older hyperparameters pass through _hparams_from_file
 MEMBERS = ("data.json", "rng_states.json", "parameters.pt")
 WHAT = f"a caid_algo model file ({FORMAT} format {FORMAT_VERSION}, written by save())"
 _DATA_KEYS = {"format", "format_version", "class", "hparams", "dims", "counters", "env", "resume", "versions"}
@@ -56,9 +61,9 @@ def _check_data(path: str, data: Any, expected_class: str) -> dict[str, Any]:
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise ModelFileError(f"{path}: data.json does not describe a caid_algo model; expected {WHAT}")
     version = data.get("format_version")
-    if version != FORMAT_VERSION:
+    if version not in READ_VERSIONS:
         raise ModelFileError(
-            f"{path}: format_version {version!r}, expected {FORMAT_VERSION}"
+            f"{path}: format_version {version!r}, expected one of {list(READ_VERSIONS)}"
             + (
                 ": written by a newer caid_algo; load it with that version"
                 if _is_count(version, FORMAT_VERSION)
@@ -115,7 +120,7 @@ def read_model(path: str, expected_class: str) -> tuple[dict[str, Any], Any, dic
         names = zf.names
         if "resume.pkl" in names or ("data.json" in names and "rng_states.json" not in names):
             raise ModelFileError(
-                f"{path}: written by caid_algo before format {FORMAT_VERSION} (it holds a pickled resume.pkl, which "
+                f"{path}: written by caid_algo before format 2 (it holds a pickled resume.pkl, which "
                 f"load() no longer reads because unpickling a file can run code); expected {WHAT}. Re-train, or load "
                 "it with the caid_algo version that wrote it and save the parameters you need"
             )

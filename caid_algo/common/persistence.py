@@ -172,7 +172,7 @@ def load_model(
     except RNGStateError as e:
         raise ModelFileError(str(e)) from None
     dims = JointDims(**data["dims"])
-    hparams = _n_envs_for(env, n_envs, data["hparams"])
+    hparams = _n_envs_for(env, n_envs, cls._hparams_from_file(data["hparams"], dims, data["format_version"]))
     with global_states_kept_on_error():
         probe = _probe(cls, path, dims, hparams)
         _check_state_dict(path, "online", params["online"], probe.online.state_dict())

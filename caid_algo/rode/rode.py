@@ -12,7 +12,7 @@ from torch import nn
 from caid_algo.common.buffer import EpisodeBatch
 from caid_algo.common.checks import check_int
 from caid_algo.common.off_policy import ValueDecomposition
-from caid_algo.common.runner import EnvLike
+from caid_algo.common.runner import EnvLike, JointDims
 from caid_algo.common.targets import td_lambda_targets
 from caid_algo.mixers import QMixer
 from caid_algo.rode.action_repr import ActionRepresentation
@@ -98,6 +98,15 @@ class RODE(ValueDecomposition):
 
     def _extra_hparams(self) -> dict[str, Any]:
         return dict(self._rode)
+
+    @classmethod
+    def _hparams_from_file(cls, hparams: dict[str, Any], dims: JointDims, format_version: int) -> dict[str, Any]:
+        """Format 2 files: before RODE refused an ``n_role_clusters`` above the number of actions, it ran that
+        many roles as ``min(n_role_clusters, n_actions)`` (the old default 5 on a 3-action env ran 3); read as such."""
+        k = hparams.get("n_role_clusters")
+        if format_version == 2 and type(k) is int and k > dims.n_actions:
+            return {**hparams, "n_role_clusters": dims.n_actions}
+        return hparams
 
     # ------------------------------------------------------------------ model
     @property
@@ -309,4 +318,3 @@ class RODE(ValueDecomposition):
         if self.num_timesteps > self._rode["role_action_spaces_update_start"]:
             self.cluster_actions()
         return stats
-

@@ -112,7 +112,7 @@ def test_model_file_is_data_only(saved):
     content = members(saved["zip"])
     assert sorted(content) == ["data.json", "parameters.pt", "rng_states.json"]
     data = json.loads(content["data.json"])
-    assert data["format"] == "caid_algo.model" and data["format_version"] == 2 and data["class"] == "QMIX"
+    assert data["format"] == "caid_algo.model" and data["format_version"] == 3 and data["class"] == "QMIX"
     assert data["env"]["name"] == "coordination_game_v0" and data["resume"] == {"at_boundary": True, "n_envs": 1}
     states = json.loads(content["rng_states.json"])
     assert set(states) == {"torch", "cuda", "numpy", "python", "model", "env"} and states["env"]
@@ -152,9 +152,9 @@ def test_other_algorithm_and_newer_format_are_named(saved, tmp_path):
         VDN.load(saved["folder"] / "model.zip")
     content = members(saved["zip"])
     data = json.loads(content["data.json"])
-    newer = json.dumps({**data, "format_version": 3}).encode()
+    newer = json.dumps({**data, "format_version": 4}).encode()
     (tmp_path / "new.zip").write_bytes(zipped({**content, "data.json": newer}))
-    with pytest.raises(ModelFileError, match="format_version 3, expected 2: written by a newer caid_algo"):
+    with pytest.raises(ModelFileError, match=r"format_version 4, expected one of \[2, 3\]: written by a newer"):
         QMIX.load(tmp_path / "new.zip")
     with pytest.raises(FileNotFoundError, match="no such file"):
         QMIX.load(tmp_path / "absent.zip")

@@ -1,6 +1,9 @@
 """RODE: action representations, k-means role action spaces, the role selector held for c steps, role masks,
 learning, save/load with the clustering."""
 
+import json
+import zipfile
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -8,6 +11,7 @@ import torch
 from coordination_game import CoordinationGame
 
 import cmarl_envs
+from caid_algo.common.files import ModelFileError
 from caid_algo.rode import RODE, RODE_DEFAULTS, ActionRepresentation, kmeans, role_action_mask, role_action_spaces
 from caid_algo.rode.action_repr import other_agents
 from caid_algo.rode.clustering import action_roles
@@ -232,6 +236,35 @@ def test_save_load_round_trip_with_the_clustering(tmp_path):
     for part in ("online", "target"):
         saved = getattr(loaded, part).state_dict()
         assert {"agent.policies.spaces", "agent.selector.role_latent", "agent.clustered_at"} <= set(saved)
+
+
+def _rewrite_data(src, dst, **changes):
+    with zipfile.ZipFile(src) as zf:
+        content = {name: zf.read(name) for name in zf.namelist()}
+    data = json.loads(content["data.json"])
+    data["format_version"] = changes.pop("format_version", data["format_version"])
+    data["hparams"].update(changes)
+    content["data.json"] = json.dumps(data).encode()
+    with zipfile.ZipFile(dst, "w") as zf:
+        for name, blob in content.items():
+            zf.writestr(name, blob)
+
+
+def test_format_2_files_load_with_the_roles_they_trained_with(tmp_path):
+    # before the refusal RODE saved n_role_clusters=5 (the old default) on 3-action envs and ran 3 roles
+    model = RODE(lambda: CoordinationGame(), seed=1, role_interval=2, role_action_spaces_update_start=30, **SMALL)
+    model.learn(80)
+    model.save(tmp_path / "model")
+    _rewrite_data(tmp_path / "model.zip", tmp_path / "old.zip", format_version=2, n_role_clusters=5)
+    old = RODE.load(tmp_path / "old.zip")
+    assert old.n_roles == model.n_roles == 3 and old.hparams["n_role_clusters"] == 3
+    assert torch.equal(old.role_action_spaces, model.role_action_spaces)
+    obs = {"obs": np.random.default_rng(0).normal(size=(16, model.dims.n_agents, model.dims.obs_dim))}
+    np.testing.assert_array_equal(old.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    # format 3 files were written by the refusing constructor: such a value there is damage, not history
+    _rewrite_data(tmp_path / "model.zip", tmp_path / "bad.zip", n_role_clusters=5)
+    with pytest.raises(ModelFileError, match=r"do not build a RODE: ValueError: n_role_clusters must be at most"):
+        RODE.load(tmp_path / "bad.zip")
 
 
 def test_helpful_errors():
