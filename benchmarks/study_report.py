@@ -125,6 +125,16 @@ def plot_task(ax_return, ax_metric, cells: dict[str, list[Run]], metric: str, ti
     ax_return.legend(fontsize=7)
 
 
+def borrow_random(groups: dict[str, dict[str, dict[str, list[Run]]]]) -> None:
+    """Give each group's task the random-policy runs of that task from another group where it has none
+    (the diagnostics and the pilot run no random cell of their own, and their plots need the floor)."""
+    randoms = {task: cells["random"] for tasks in groups.values() for task, cells in tasks.items() if "random" in cells}
+    for tasks in groups.values():
+        for task, cells in tasks.items():
+            if "random" not in cells and task in randoms:
+                cells["random"] = randoms[task]
+
+
 def compared_tasks(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: int) -> list[str]:
     """The tasks where every compared label has at least ``min_seeds`` runs (rliable needs as many per task)."""
     return [t for t, cells in runs_by_task.items() if all(len(cells.get(lbl, [])) >= min_seeds for lbl in COMPARED)]
@@ -293,6 +303,7 @@ def report(results: Path, docs: Path, planned: int = 3) -> None:
         *progress_table(runs, planned),
         "",
     ]
+    borrow_random(groups)
     order = ("physics", "skirmish", "baselines", "pilot", "diagnostics")
     for group in sorted(groups, key=lambda g: order.index(g) if g in order else len(order)):
         tasks = groups[group]

@@ -1,4 +1,5 @@
-"""``benchmarks/study_report.py``: which tasks enter the across-task table (rliable needs as many seeds per task)."""
+"""``benchmarks/study_report.py``: which tasks enter the across-task table (rliable needs as many seeds per task),
+where the plots take their random-policy line."""
 
 import importlib.util
 import sys
@@ -54,3 +55,14 @@ def test_no_task_with_enough_seeds_says_so(report):
     lines = report.aggregate_table(tasks_of({"balance": (2, 3)}), 3)
     assert lines[0] == "No task has 3 seeds of both CAID and QMIX yet."
     assert "`balance` (CAID 2, QMIX 3)" in lines[2]
+
+
+def test_a_group_without_a_random_cell_borrows_its_tasks(report):
+    floor = [run("random", s, -576.0) for s in range(3)]
+    groups = {"physics": {"passage": {"QMIX": [run("QMIX", 2, -2e4)], "random": floor}},
+              "diagnostics": {"passage": {"QMIX(schedule)": [run("QMIX(schedule)", 0, -186.0)]},
+                              "skirmish_only": {"QMIX": [run("QMIX", 0, 1.0)]}}}  # fmt: skip
+    report.borrow_random(groups)
+    assert groups["diagnostics"]["passage"]["random"] is floor
+    assert "random" not in groups["diagnostics"]["skirmish_only"]  # no random runs of that task anywhere
+    assert list(groups["physics"]["passage"]) == ["QMIX", "random"]
