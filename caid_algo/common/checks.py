@@ -15,6 +15,7 @@ ValueError: batch_size must be an integer >= 1, got 0
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 from collections.abc import Collection, Mapping
@@ -131,7 +132,11 @@ def check_keys(name: str, mapping: Any, allowed: Collection[str]) -> dict[str, A
         raise TypeError(f"{name} must be a dict with keys among {sorted(allowed)}, got {_shown(mapping)}")
     unknown = [k for k in mapping if k not in allowed]
     if unknown:
-        raise ValueError(f"{name} has unknown key(s) {unknown}; valid keys: {sorted(allowed)}")
+        names = [str(k) for k in allowed]
+        guesses = {k: difflib.get_close_matches(str(k), names, n=1) for k in unknown}
+        hint = "; ".join(f"{k!r}: did you mean {g[0]!r}?" for k, g in guesses.items() if g)
+        raise ValueError(f"{name} has unknown key(s) {unknown}{f' ({hint})' if hint else ''}; "
+                         f"valid keys: {sorted(allowed)}")  # fmt: skip
     return dict(mapping)
 
 
