@@ -411,7 +411,8 @@ class BaseMARLAlgorithm(ABC):
             (``context_distribution``, ``max_cycles``, ...) only warn: evaluating out of distribution is normal.
         :raises FileNotFoundError: if there is no file.
         :raises caid_algo.common.files.ModelFileError: (a ``ValueError``) if the file is damaged, of an older
-            format than 2, of another algorithm (the message says which ``load`` to use) or inconsistent.
+            format than 2 (format 2 and 3 files load), of another algorithm (the message says which ``load`` to
+            use) or inconsistent.
         :raises ValueError: if ``env``'s spaces differ from the saved ones, or its task does (see above).
         """
         path = check_path("path", path)
