@@ -140,15 +140,29 @@ def compared_tasks(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: int
     return [t for t, cells in runs_by_task.items() if all(len(cells.get(lbl, [])) >= min_seeds for lbl in COMPARED)]
 
 
+def metric_tasks(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: int) -> list[str]:
+    """The compared tasks whose success or win rate is above 0 in some compared run, on either split.
+
+    A task where every run scores 0 ranks nothing: in the IQM it only pulls both algorithms toward 0,
+    and in the probability of improvement its ties count 0.5, diluting the tasks that do separate them.
+    """
+    return [
+        t for t in compared_tasks(runs_by_task, min_seeds)
+        if any(r[split].get(r["metric"], 0.0) > 0 for lbl in COMPARED for r in runs_by_task[t][lbl]
+               for split in ("final_train", "final_test"))
+    ]  # fmt: skip
+
+
 def scores(
     runs_by_task: dict[str, dict[str, list[Run]]], split: str, kind: str, min_seeds: int
 ) -> dict[str, np.ndarray]:
     """``label -> [seeds, tasks]`` scores in [0, 1] on the tasks where every compared label has ``min_seeds`` runs.
 
-    ``kind="metric"``: the task's success or win rate. ``kind="return"``: the return normalised
-    per task by the random policy (0) and the best final return any run of that task reached (1).
+    ``kind="metric"``: the task's success or win rate, on the tasks where it is not 0 in every run
+    (``metric_tasks``). ``kind="return"``: the return normalised per task by the random policy (0)
+    and the best final return any run of that task reached (1).
     """
-    tasks = compared_tasks(runs_by_task, min_seeds)
+    tasks = metric_tasks(runs_by_task, min_seeds) if kind == "metric" else compared_tasks(runs_by_task, min_seeds)
     seeds = min(len(runs_by_task[t][lbl]) for t in tasks for lbl in COMPARED) if tasks else 0
     out: dict[str, np.ndarray] = {}
     for label in COMPARED:
@@ -186,10 +200,11 @@ def aggregate_table(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: in
         "| score | split | IQM, CAID | IQM, QMIX | P(CAID > QMIX) |",
         "|---|---|---|---|---|",
     ]
+    with_metric = metric_tasks(runs_by_task, min_seeds)
     for kind, name in (("metric", "success / win rate"), ("return", "normalised return")):
         for split in ("final_train", "final_test"):
             s = scores(runs_by_task, split, kind, min_seeds)
-            if s[COMPARED[0]].shape[0] < 2:
+            if s[COMPARED[0]].shape[0] < 2 or s[COMPARED[0]].shape[1] == 0:
                 continue
             point, interval = rly.get_interval_estimates(
                 s, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=REPS)  # fmt: skip
@@ -198,6 +213,15 @@ def aggregate_table(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: in
             cells = [fmt((point[lbl][0], interval[lbl][0, 0], interval[lbl][1, 0])) for lbl in COMPARED]
             poi = fmt((float(p_point["p"]), float(p_interval["p"][0, 0]), float(p_interval["p"][1, 0])))
             lines.append(f"| {name} | {split.removeprefix('final_')} | {cells[0]} | {cells[1]} | {poi} |")
+    zero = [t for t in tasks if t not in with_metric]
+    if zero:
+        counted = ", ".join(f"`{t}`" for t in with_metric) or "no task"
+        left = ", ".join(f"`{t}`" for t in zero)
+        lines += [
+            "",
+            f"The success / win rate rows count {counted} only: every run of {left} scores 0 there, "
+            "which ranks nothing (its ties would count 0.5 in the probability of improvement).",
+        ]
     return lines
 
 

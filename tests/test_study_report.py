@@ -66,3 +66,20 @@ def test_a_group_without_a_random_cell_borrows_its_tasks(report):
     assert groups["diagnostics"]["passage"]["random"] is floor
     assert "random" not in groups["diagnostics"]["skirmish_only"]  # no random runs of that task anywhere
     assert list(groups["physics"]["passage"]) == ["QMIX", "random"]
+
+
+def test_a_task_where_every_run_scores_zero_leaves_the_win_rate_rows(report):
+    by_task = tasks_of({"balance": (3, 3), "protoss": (3, 3)})
+    for label, rate in (("CAID", 0.4), ("QMIX", 0.2)):
+        for r in by_task["protoss"][label]:
+            r["final_train"] = r["final_test"] = {"return_mean": r["final_train"]["return_mean"], "success_mean": rate}
+    assert report.metric_tasks(by_task, 3) == ["protoss"]
+    s = report.scores(by_task, "final_train", "metric", 3)
+    assert s["CAID"].shape == (3, 1)  # balance's all-zero success is not a column
+    assert report.scores(by_task, "final_train", "return", 3)["CAID"].shape == (3, 2)
+    lines = report.aggregate_table(by_task, 3)
+    rows = [line for line in lines if line.startswith("| success / win rate |")]
+    assert len(rows) == 2 and rows[0].endswith("| 1.00 [1.00, 1.00] |")  # 0.4 against 0.2 in every pair
+    assert any(
+        line.startswith("The success / win rate rows count `protoss` only: every run of `balance`") for line in lines
+    )
