@@ -2,9 +2,10 @@
 
 Statistics as the field reports them (Agarwal et al., NeurIPS 2021), computed with ``rliable``:
 per task, the mean over seeds with a 95 % stratified-bootstrap confidence interval, at every
-curve point and at the end; across tasks, the interquartile mean (IQM) of a score in [0, 1]
-with its 95 % stratified-bootstrap interval, and the probability that CAID improves on QMIX
-(its interval too). Nothing here is trained; it reads whatever result files exist, so the page
+curve point and at the end; across tasks, the interquartile mean (IQM) of a score (a win or
+success rate, or the return scaled to 0 at the random policy and 1 at the best run) with its
+95 % stratified-bootstrap interval, and the probability that CAID improves on QMIX (its
+interval too). Nothing here is trained; it reads whatever result files exist, so the page
 can be rebuilt at any point of the study.
 
     python benchmarks/study_report.py                 # or: python benchmarks/study.py report
@@ -156,11 +157,12 @@ def metric_tasks(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: int) 
 def scores(
     runs_by_task: dict[str, dict[str, list[Run]]], split: str, kind: str, min_seeds: int
 ) -> dict[str, np.ndarray]:
-    """``label -> [seeds, tasks]`` scores in [0, 1] on the tasks where every compared label has ``min_seeds`` runs.
+    """``label -> [seeds, tasks]`` scores on the tasks where every compared label has ``min_seeds`` runs.
 
     ``kind="metric"``: the task's success or win rate, on the tasks where it is not 0 in every run
     (``metric_tasks``). ``kind="return"``: the return normalised per task by the random policy (0)
-    and the best final return any run of that task reached (1).
+    and the best final return any run of that task reached (1); a run that ends below the random
+    policy scores below 0, unclipped (the IQM trims such outliers, the probability of improvement ranks them).
     """
     tasks = metric_tasks(runs_by_task, min_seeds) if kind == "metric" else compared_tasks(runs_by_task, min_seeds)
     seeds = min(len(runs_by_task[t][lbl]) for t in tasks for lbl in COMPARED) if tasks else 0
