@@ -24,6 +24,12 @@ The run itself (training, checkpoints, resume, evaluations, the record) is
 root, so that edits made to the work tree while the study runs do not leak into it; each
 result file records the commit it ran.
 
+On a shared machine run it at low priority (``nice -n 19``). Where the kernel schedules by
+session (autogroup: ``/proc/sys/kernel/sched_autogroup_enabled`` is 1, as on most Linux
+distributions), ``nice`` only ranks processes within their own session, so a study started
+with ``setsid`` or from its own terminal still takes a fair share of the cores from every other
+session; ``echo 19 > /proc/self/autogroup`` in that session's shell lowers the whole session.
+
     python benchmarks/study.py run --group pilot --seeds 0 1 --jobs 2 --snapshot
     python benchmarks/study.py run --group physics --seeds 0 1 2 --jobs 2 --snapshot
     python benchmarks/study.py run --group baselines --seeds 0 1 2 --jobs 2 --snapshot   # issue 13
