@@ -40,7 +40,12 @@ Run = dict[str, Any]
 
 
 def load(results: Path) -> list[Run]:
-    return [json.loads(p.read_text()) for p in sorted(results.glob("*.json"))]
+    """The result files, each curve with one point per step (files written before the fix in
+    ``caid_algo.experiment.run`` repeat the final point, which would count twice in a curve's mean)."""
+    runs = [json.loads(p.read_text()) for p in sorted(results.glob("*.json"))]
+    for r in runs:
+        r["curve"] = list({p["steps"]: p for p in r.get("curve", [])}.values())  # the later point of a step wins
+    return runs
 
 
 def by_cell(runs: list[Run]) -> dict[tuple[str, str], list[Run]]:

@@ -2,6 +2,7 @@
 where the plots take their random-policy line."""
 
 import importlib.util
+import json
 import sys
 from pathlib import Path
 
@@ -83,3 +84,10 @@ def test_a_task_where_every_run_scores_zero_leaves_the_win_rate_rows(report):
     assert any(
         line.startswith("The success / win rate rows count `protoss` only: every run of `balance`") for line in lines
     )
+
+
+def test_a_curve_point_repeated_at_the_budget_counts_once(report, tmp_path):
+    curve = [{"steps": 0, "return_mean": 0.0}, {"steps": 10, "return_mean": 3.0}, {"steps": 10, "return_mean": 6.0}]
+    (tmp_path / "a.json").write_text(json.dumps({**run("QMIX", 0, 6.0), "curve": curve}))
+    (loaded,) = report.load(tmp_path)
+    assert loaded["curve"] == [{"steps": 0, "return_mean": 0.0}, {"steps": 10, "return_mean": 6.0}]

@@ -66,6 +66,9 @@ def test_a_longer_budget_resumes_from_the_checkpoint_at_the_end(tmp_path: Path) 
     longer = execute(tiny_spec(1500, n_envs=2), None, tmp_path)
     assert longer["resumes"] == 1 and longer["steps"] == 1500
     assert longer["curve"][: len(first["curve"]) - 1] == first["curve"][:-1]  # the curve so far is kept
+    # one point per step, ending at the budget (1500 is also an evaluation step of eval_every=250)
+    assert [c["steps"] for c in longer["curve"]][-3:] == [1000, 1250, 1500]
+    assert [c["steps"] for c in first["curve"]][-2:] == [750, 1000]
 
 
 def _wait_for_checkpoint(proc: subprocess.Popen[str], run_folder: Path, deadline_s: float = 240.0) -> None:
