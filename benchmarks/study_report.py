@@ -146,16 +146,15 @@ def compared_tasks(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: int
     return [t for t, cells in runs_by_task.items() if all(len(cells.get(lbl, [])) >= min_seeds for lbl in COMPARED)]
 
 
-def metric_tasks(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: int) -> list[str]:
-    """The compared tasks whose success or win rate is above 0 in some compared run, on either split.
+def metric_tasks(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: int, split: str) -> list[str]:
+    """The compared tasks whose success or win rate on ``split`` is above 0 in some compared run.
 
     A task where every run scores 0 ranks nothing: in the IQM it only pulls both algorithms toward 0,
     and in the probability of improvement its ties count 0.5, diluting the tasks that do separate them.
     """
     return [
         t for t in compared_tasks(runs_by_task, min_seeds)
-        if any(r[split].get(r["metric"], 0.0) > 0 for lbl in COMPARED for r in runs_by_task[t][lbl]
-               for split in ("final_train", "final_test"))
+        if any(r[split].get(r["metric"], 0.0) > 0 for lbl in COMPARED for r in runs_by_task[t][lbl])
     ]  # fmt: skip
 
 
@@ -165,11 +164,13 @@ def scores(
     """``label -> [seeds, tasks]`` scores on the tasks where every compared label has ``min_seeds`` runs.
 
     ``kind="metric"``: the task's success or win rate, on the tasks where it is not 0 in every run
-    (``metric_tasks``). ``kind="return"``: the return normalised per task by the random policy (0)
+    on ``split`` (``metric_tasks``). ``kind="return"``: the return normalised per task by the random policy (0)
     and the best final return any run of that task reached (1); a run that ends below the random
     policy scores below 0, unclipped (the IQM trims such outliers, the probability of improvement ranks them).
     """
-    tasks = metric_tasks(runs_by_task, min_seeds) if kind == "metric" else compared_tasks(runs_by_task, min_seeds)
+    tasks = (
+        metric_tasks(runs_by_task, min_seeds, split) if kind == "metric" else compared_tasks(runs_by_task, min_seeds)
+    )
     seeds = min(len(runs_by_task[t][lbl]) for t in tasks for lbl in COMPARED) if tasks else 0
     out: dict[str, np.ndarray] = {}
     for label in COMPARED:
@@ -207,7 +208,6 @@ def aggregate_table(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: in
         "| score | split | IQM, CAID | IQM, QMIX | P(CAID > QMIX) |",
         "|---|---|---|---|---|",
     ]
-    with_metric = metric_tasks(runs_by_task, min_seeds)
     for kind, name in (("metric", "success / win rate"), ("return", "normalised return")):
         for split in ("final_train", "final_test"):
             s = scores(runs_by_task, split, kind, min_seeds)
@@ -220,14 +220,14 @@ def aggregate_table(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: in
             cells = [fmt((point[lbl][0], interval[lbl][0, 0], interval[lbl][1, 0])) for lbl in COMPARED]
             poi = fmt((float(p_point["p"]), float(p_interval["p"][0, 0]), float(p_interval["p"][1, 0])))
             lines.append(f"| {name} | {split.removeprefix('final_')} | {cells[0]} | {cells[1]} | {poi} |")
-    zero = [t for t in tasks if t not in with_metric]
-    if zero:
-        counted = ", ".join(f"`{t}`" for t in with_metric) or "no task"
-        left = ", ".join(f"`{t}`" for t in zero)
+    zero = {split: [f"`{t}`" for t in tasks if t not in metric_tasks(runs_by_task, min_seeds, f"final_{split}")]
+            for split in ("train", "test")}  # fmt: skip
+    if any(zero.values()):
+        left = "; ".join(f"{', '.join(ts)} on {split}" for split, ts in zero.items() if ts)
         lines += [
             "",
-            f"The success / win rate rows count {counted} only: every run of {left} scores 0 there, "
-            "which ranks nothing (its ties would count 0.5 in the probability of improvement).",
+            f"The success / win rate rows leave out the tasks where every run scores 0 on that split ({left}): "
+            "a constant score ranks nothing, and its ties would count 0.5 in the probability of improvement.",
         ]
     return lines
 

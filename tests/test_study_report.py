@@ -74,16 +74,17 @@ def test_a_task_where_every_run_scores_zero_leaves_the_win_rate_rows(report):
     for label, rate in (("CAID", 0.4), ("QMIX", 0.2)):
         for r in by_task["protoss"][label]:
             r["final_train"] = r["final_test"] = {"return_mean": r["final_train"]["return_mean"], "success_mean": rate}
-    assert report.metric_tasks(by_task, 3) == ["protoss"]
-    s = report.scores(by_task, "final_train", "metric", 3)
-    assert s["CAID"].shape == (3, 1)  # balance's all-zero success is not a column
+    by_task["balance"]["QMIX"][0]["final_test"] = {"return_mean": 9.0, "success_mean": 0.01}  # one test success
+    assert report.metric_tasks(by_task, 3, "final_train") == ["protoss"]
+    assert report.metric_tasks(by_task, 3, "final_test") == ["balance", "protoss"]
+    assert report.scores(by_task, "final_train", "metric", 3)["CAID"].shape == (3, 1)  # balance's zeros: no column
+    assert report.scores(by_task, "final_test", "metric", 3)["CAID"].shape == (3, 2)
     assert report.scores(by_task, "final_train", "return", 3)["CAID"].shape == (3, 2)
     lines = report.aggregate_table(by_task, 3)
     rows = [line for line in lines if line.startswith("| success / win rate |")]
     assert len(rows) == 2 and rows[0].endswith("| 1.00 [1.00, 1.00] |")  # 0.4 against 0.2 in every pair
-    assert any(
-        line.startswith("The success / win rate rows count `protoss` only: every run of `balance`") for line in lines
-    )
+    assert any(line.startswith("The success / win rate rows leave out the tasks where every run scores 0 on that "
+                               "split (`balance` on train):") for line in lines)  # fmt: skip
 
 
 def test_a_curve_point_repeated_at_the_budget_counts_once(report, tmp_path):
