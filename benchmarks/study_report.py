@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "study"
 NOTES = ROOT / "benchmarks" / "study_notes.md"
 REPS = 20_000  # bootstrap resamples
+BOOTSTRAP_SEED = 0
 #: SMACv2's published QMIX test win rates (oxwhirl/smacv2, smac2_training_results.pkl, mean over seeds)
 SMACV2_QMIX = {
     "protoss_5_vs_5": {1_000_000: 0.33, 2_000_000: 0.50, 10_000_000: 0.69},
@@ -56,28 +57,35 @@ def by_cell(runs: list[Run]) -> dict[tuple[str, str], list[Run]]:
     return out
 
 
-def mean_ci(values: np.ndarray) -> tuple[float, float, float]:
-    """Mean over seeds and its 95 % bootstrap interval (rliable's stratified bootstrap, one task)."""
+def interval_estimates(scores: dict[str, Any], func: Any, reps: int = 0) -> tuple[dict, dict]:
+    """``rliable.library.get_interval_estimates`` with a fixed bootstrap seed, so that a rebuilt page gives the
+    same intervals from the same files. Its ``StratifiedBootstrap`` draws from NumPy's global generator (its
+    ``random_state`` argument does not reach those draws and is deprecated in ``arch``), so that generator is
+    seeded, afresh for each estimate: an interval does not depend on how many were computed before it."""
     from rliable import library as rly
 
+    np.random.seed(BOOTSTRAP_SEED)
+    return rly.get_interval_estimates(scores, func, reps=reps or REPS)
+
+
+def mean_ci(values: np.ndarray) -> tuple[float, float, float]:
+    """Mean over seeds and its 95 % bootstrap interval (rliable's stratified bootstrap, one task)."""
     values = np.asarray(values, dtype=float).reshape(-1, 1)
     if len(values) < 2:
         v = float(values.mean())
         return v, v, v
-    point, interval = rly.get_interval_estimates({"x": values}, lambda s: np.array([s.mean()]), reps=REPS)
+    point, interval = interval_estimates({"x": values}, lambda s: np.array([s.mean()]))
     return float(point["x"][0]), float(interval["x"][0, 0]), float(interval["x"][1, 0])
 
 
 def curve_band(runs: list[Run], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Steps, mean and 95 % bootstrap band over seeds of a curve statistic, on the steps all runs share."""
-    from rliable import library as rly
-
     n = min(len(r["curve"]) for r in runs)
     steps = np.array([p["steps"] for p in runs[0]["curve"][:n]])
     y = np.array([[p.get(key, np.nan) for p in r["curve"][:n]] for r in runs])  # [seeds, points]
     if len(runs) < 2:
         return steps, y[0], y[0], y[0]
-    point, interval = rly.get_interval_estimates({"x": y[:, None, :]}, lambda s: s.mean(axis=(0, 1)), reps=2_000)
+    point, interval = interval_estimates({"x": y[:, None, :]}, lambda s: s.mean(axis=(0, 1)), reps=2_000)
     return steps, point["x"], interval["x"][0], interval["x"][1]
 
 
@@ -192,7 +200,6 @@ def scores(
 
 def aggregate_table(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: int) -> list[str]:
     """IQM and probability of improvement over the tasks where CAID and QMIX both have ``min_seeds`` runs."""
-    from rliable import library as rly
     from rliable import metrics
 
     tasks = compared_tasks(runs_by_task, min_seeds)
@@ -213,10 +220,10 @@ def aggregate_table(runs_by_task: dict[str, dict[str, list[Run]]], min_seeds: in
             s = scores(runs_by_task, split, kind, min_seeds)
             if s[COMPARED[0]].shape[0] < 2 or s[COMPARED[0]].shape[1] == 0:
                 continue
-            point, interval = rly.get_interval_estimates(
+            point, interval = interval_estimates(
                 s, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=REPS)  # fmt: skip
             pair = {"p": (s[COMPARED[0]], s[COMPARED[1]])}
-            p_point, p_interval = rly.get_interval_estimates(pair, metrics.probability_of_improvement, reps=REPS)
+            p_point, p_interval = interval_estimates(pair, metrics.probability_of_improvement)
             cells = [fmt((point[lbl][0], interval[lbl][0, 0], interval[lbl][1, 0])) for lbl in COMPARED]
             poi = fmt((float(p_point["p"]), float(p_interval["p"][0, 0]), float(p_interval["p"][1, 0])))
             lines.append(f"| {name} | {split.removeprefix('final_')} | {cells[0]} | {cells[1]} | {poi} |")

@@ -92,3 +92,13 @@ def test_a_curve_point_repeated_at_the_budget_counts_once(report, tmp_path):
     (tmp_path / "a.json").write_text(json.dumps({**run("QMIX", 0, 6.0), "curve": curve}))
     (loaded,) = report.load(tmp_path)
     assert loaded["curve"] == [{"steps": 0, "return_mean": 0.0}, {"steps": 10, "return_mean": 6.0}]
+
+
+def test_the_intervals_are_the_same_on_every_rebuild(report):
+    by_task = tasks_of({"balance": (3, 3), "protoss": (3, 3)})
+    for r in by_task["protoss"]["QMIX"][:2]:
+        r["final_train"] = {"return_mean": 30.0, "success_mean": 0.0}  # QMIX above CAID in two seeds: a spread
+    first = report.aggregate_table(by_task, 3)
+    report.np.random.seed(123)  # whatever state the global generator is left in
+    assert report.aggregate_table(by_task, 3) == first
+    assert report.mean_ci([1.0, 2.0, 7.0]) == report.mean_ci([1.0, 2.0, 7.0])
