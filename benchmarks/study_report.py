@@ -179,7 +179,9 @@ def scores(
     tasks = (
         metric_tasks(runs_by_task, min_seeds, split) if kind == "metric" else compared_tasks(runs_by_task, min_seeds)
     )
-    seeds = min(len(runs_by_task[t][lbl]) for t in tasks for lbl in COMPARED) if tasks else 0
+    # the seeds come from every compared task, so each row of the table takes the same seeds of a task
+    everywhere = compared_tasks(runs_by_task, min_seeds)
+    seeds = min(len(runs_by_task[t][lbl]) for t in everywhere for lbl in COMPARED) if tasks else 0
     out: dict[str, np.ndarray] = {}
     for label in COMPARED:
         cols = []

@@ -80,6 +80,11 @@ def test_a_task_where_every_run_scores_zero_leaves_the_win_rate_rows(report):
     assert report.scores(by_task, "final_train", "metric", 3)["CAID"].shape == (3, 1)  # balance's zeros: no column
     assert report.scores(by_task, "final_test", "metric", 3)["CAID"].shape == (3, 2)
     assert report.scores(by_task, "final_train", "return", 3)["CAID"].shape == (3, 2)
+    by_task["protoss"]["CAID"].append(run("CAID", 3, 23.0))
+    by_task["protoss"]["QMIX"].append(run("QMIX", 3, 12.0))
+    by_task["protoss"]["CAID"][-1]["final_train"]["success_mean"] = 0.9
+    # a fourth protoss seed does not enter the row that counts protoss alone: balance has 3
+    assert report.scores(by_task, "final_train", "metric", 3)["CAID"].shape == (3, 1)
     lines = report.aggregate_table(by_task, 3)
     rows = [line for line in lines if line.startswith("| success / win rate |")]
     assert len(rows) == 2 and rows[0].endswith("| 1.00 [1.00, 1.00] |")  # 0.4 against 0.2 in every pair
