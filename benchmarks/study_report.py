@@ -176,11 +176,9 @@ def scores(
     and the best final return any run of that task reached (1); a run that ends below the random
     policy scores below 0, unclipped (the IQM trims such outliers, the probability of improvement ranks them).
     """
-    tasks = (
-        metric_tasks(runs_by_task, min_seeds, split) if kind == "metric" else compared_tasks(runs_by_task, min_seeds)
-    )
-    # the seeds come from every compared task, so each row of the table takes the same seeds of a task
     everywhere = compared_tasks(runs_by_task, min_seeds)
+    tasks = metric_tasks(runs_by_task, min_seeds, split) if kind == "metric" else everywhere
+    # the seeds come from every compared task, so each row of the table takes the same seeds of a task
     seeds = min(len(runs_by_task[t][lbl]) for t in everywhere for lbl in COMPARED) if tasks else 0
     out: dict[str, np.ndarray] = {}
     for label in COMPARED:

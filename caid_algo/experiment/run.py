@@ -211,8 +211,8 @@ def train_run(
             hooks.on_checkpoint(ckpts.write(model, progress), model.num_timesteps)
     train_seconds = seconds_before + time.perf_counter() - segment_start
     point = {"steps": model.num_timesteps, **model.evaluate(spec.eval_episodes, env=eval_env, seed=EVAL_SEED)}
-    # the curve ends with the final model; a point the callback took at the same step (the budget a multiple of
-    # eval_every) is that one's, or an on-policy update's predecessor: one point per step, not two
+    # the curve ends with the final model's point; when the budget is a multiple of eval_every the callback took
+    # one at this step already (before any update that followed it), and a step gets one point, not two
     if progress["curve"] and progress["curve"][-1]["steps"] == point["steps"]:
         progress["curve"].pop()
     progress["curve"].append(point)
