@@ -13,6 +13,7 @@ from caid_algo.caid.learner import IDENTITY_MODES, TARGET_IDENTITY_MODES, caid_r
 from caid_algo.caid.regulator import ActionRegulator
 from caid_algo.common.base import ValueDecomposition
 from caid_algo.common.buffer import EpisodeBatch
+from caid_algo.common.checks import check_bool, check_choice
 from caid_algo.common.defaults import TABLE2
 from caid_algo.common.runner import EnvLike
 from caid_algo.mixers import QMixer, QPLEXMixer, VDNMixer
@@ -59,14 +60,12 @@ class CAID(ValueDecomposition):
         target_identities: str = "sampled",
         **kwargs: Any,
     ) -> None:
-        if mixer not in self.mixer_aliases:
-            raise ValueError(f"unknown mixer {mixer!r}; valid: {sorted(self.mixer_aliases)}")
-        if identities not in IDENTITY_MODES:
-            raise ValueError(f"unknown identities mode {identities!r}; valid: {list(IDENTITY_MODES)}")
-        if regulator_init not in ActionRegulator.INITS:
-            raise ValueError(f"unknown regulator_init {regulator_init!r}; valid: {list(ActionRegulator.INITS)}")
-        if target_identities not in TARGET_IDENTITY_MODES:
-            raise ValueError(f"unknown target_identities {target_identities!r}; valid: {list(TARGET_IDENTITY_MODES)}")
+        # every argument checked before anything is built, as the base's (and so what a model file holds)
+        mixer = check_choice("mixer", mixer, self.mixer_aliases)
+        identities = check_choice("identities", identities, IDENTITY_MODES)
+        contextual_state = check_bool("contextual_state", contextual_state)
+        regulator_init = check_choice("regulator_init", regulator_init, ActionRegulator.INITS)
+        target_identities = check_choice("target_identities", target_identities, TARGET_IDENTITY_MODES)
         self.regulator_init, self.target_identities = regulator_init, target_identities
         self.mixer_name, self.identities, self.contextual_state = mixer, identities, contextual_state
         self.mixer_class = self.mixer_aliases[mixer]

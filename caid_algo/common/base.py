@@ -29,7 +29,14 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Conve
 from stable_baselines3.common.logger import Logger
 
 from caid_algo.common.agent import RNNAgent
-from caid_algo.common.checks import check_bool, check_device, check_int, check_optional_int, check_path
+from caid_algo.common.checks import (
+    check_bool,
+    check_callback,
+    check_device,
+    check_int,
+    check_optional_int,
+    check_path,
+)
 from caid_algo.common.inputs import observation_batch, recurrent_state
 from caid_algo.common.persistence import load_model, save_model
 from caid_algo.common.rng_state import env_rng_states, set_env_rng_states
@@ -257,6 +264,7 @@ class BaseMARLAlgorithm(ABC):
         return None
 
     def _init_callback(self, callback: Any, progress_bar: bool) -> BaseCallback:
+        check_callback("callback", callback)
         if isinstance(callback, list):
             callback = CallbackList(callback)
         if not isinstance(callback, BaseCallback):
@@ -331,6 +339,7 @@ class BaseMARLAlgorithm(ABC):
             raise TypeError(f"tb_log_name must be None or a str, got {tb_log_name!r}")
         reset_num_timesteps = check_bool("reset_num_timesteps", reset_num_timesteps)
         progress_bar = check_bool("progress_bar", progress_bar)
+        check_callback("callback", callback)
         if self.env is None:
             raise ValueError("this model has no env: load(path, env=...) to train it")
         if reset_num_timesteps:

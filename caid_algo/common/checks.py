@@ -31,6 +31,7 @@ from cmarl_envs.core.checks import shown as _shown
 __all__ = [
     "check_array",
     "check_bool",
+    "check_callback",
     "check_choice",
     "check_device",
     "check_int",
@@ -79,9 +80,10 @@ def check_optional_bool(name: str, value: Any) -> bool | None:
 
 
 def check_choice(name: str, value: Any, choices: Collection[str]) -> str:
-    """One of ``choices`` (strings)."""
+    """One of ``choices`` (strings); anything else, unhashable values included, is a ``ValueError``."""
     if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"{name} must be one of {sorted(choices)}, got {_shown(value)}")
+        kind = "" if isinstance(value, str) else f" ({type(value).__name__})"
+        raise ValueError(f"{name} must be one of {sorted(choices)}, got {_shown(value)}{kind}")
     return value
 
 
@@ -114,15 +116,53 @@ def check_seed(name: str, value: Any) -> int | None:
 
 
 def check_device(name: str, value: Any) -> str | torch.device:
-    """``"auto"``, a ``torch.device`` or a string torch reads as one (``"cpu"``, ``"cuda:0"``)."""
-    if isinstance(value, torch.device) or value == "auto":
+    """``"auto"`` (CUDA where present, else the CPU), a ``torch.device`` or a string torch reads as one.
+
+    A CUDA (or MPS) device must exist on this machine: SB3 would put the networks on the CPU
+    without a word where CUDA is missing, and a run asked for on the GPU would train slowly
+    unnoticed. ``"meta"`` (a probe that allocates nothing) is accepted.
+    """
+    if isinstance(value, str) and value == "auto":
         return value
-    if not isinstance(value, str):
+    if not isinstance(value, str | torch.device):
         raise TypeError(f"{name} must be 'auto', a device string or a torch.device, got {_shown(value)}")
     try:
-        torch.device(value)
+        device = torch.device(value)
     except (RuntimeError, ValueError, TypeError) as e:  # torch's own parse error; say it in our words
         raise ValueError(f"{name} must be 'auto', 'cpu', 'cuda' or 'cuda:<index>', got {value!r} ({e})") from None
+    if device.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise ValueError(
+                f"{name}={_shown(value)}, but this machine has no CUDA device (torch {torch.__version__}, CUDA "
+                f"build {torch.version.cuda}); pass 'auto' (CUDA where present, else the CPU) or 'cpu'"
+            )
+        if device.index is not None and device.index >= count:
+            raise ValueError(f"{name}={_shown(value)}, but this machine has {count} CUDA device(s): 0 to {count - 1}")
+    if device.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"{name}={_shown(value)}, but MPS is not available on this machine; pass 'auto' or 'cpu'")
+    return value
+
+
+def check_callback(name: str, value: Any) -> Any:
+    """What SB3's ``learn(callback=...)`` takes: None, a ``BaseCallback``, a list of them, or a callable
+    ``(locals, globals) -> bool``.
+
+    Checked up front: SB3 wraps anything else as it comes and fails at the first step (a string is
+    "not callable"), or deep inside ``CallbackList`` (an ``int`` has no ``init_callback``).
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    expected = "None, a BaseCallback, a list of BaseCallback or a callable (locals, globals) -> bool"
+    if isinstance(value, list):
+        for i, item in enumerate(value):
+            if not isinstance(item, BaseCallback):
+                raise TypeError(
+                    f"{name}[{i}] must be a BaseCallback (a list holds callbacks only), got {_shown(item)} "
+                    f"({type(item).__name__})"
+                )
+    elif value is not None and not isinstance(value, BaseCallback) and not callable(value):
+        raise TypeError(f"{name} must be {expected}, got {_shown(value)} ({type(value).__name__})")
     return value
 
 

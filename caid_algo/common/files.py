@@ -4,7 +4,9 @@
 (or a crash, or a full disk) at any point leaves either the previous file or the new one, never
 a torn one. The readers turn every way a foreign or damaged file can fail (not a zip, a bad
 CRC, a truncated member, bad JSON, an object array) into one :class:`ModelFileError` that names
-the file, the member and what was expected; none of them unpickles anything.
+the file, the member and what was expected; none of them unpickles anything, and none inflates
+a member beyond its cap (:meth:`ZipReader.read`): a few compressed megabytes that claim, or
+hold, gigabytes are refused before they reach memory.
 """
 
 from __future__ import annotations
@@ -18,6 +20,12 @@ from collections.abc import Callable
 from typing import IO, Any
 
 import numpy as np
+
+#: the most any member may inflate to, as a multiple of its compressed size (our files store members
+#: uncompressed, ratio 1; deflate reaches about 1000 on a zip bomb), beyond :data:`INFLATION_FLOOR`
+MAX_INFLATION = 32
+#: what any member may inflate to whatever its compressed size (a small JSON member compresses well)
+INFLATION_FLOOR = 2**20
 
 
 class ModelFileError(ValueError):
@@ -83,12 +91,37 @@ class ZipReader:
         except Exception as e:  # zipfile, zlib and struct each have their own errors for a damaged file
             raise ModelFileError(f"{path}: not a readable zip ({type(e).__name__}: {e}); expected {what}") from None
 
-    def read(self, name: str) -> bytes:
-        """The bytes of member ``name``."""
+    def read(self, name: str, limit: int | None = None) -> bytes:
+        """The bytes of member ``name``, if it holds no more than its cap.
+
+        The cap is ``limit`` (what the member can legitimately hold, e.g. a JSON header), and in any
+        case :data:`MAX_INFLATION` times the member's compressed size (at least :data:`INFLATION_FLOOR`).
+        The size the member declares is checked before anything is inflated, and the bytes actually
+        inflated are counted too (a member that lies about its size stops at the cap).
+
+        :param limit: the member's own cap in bytes (None: the inflation cap alone).
+        :raises ModelFileError: for a member over its cap, or one that cannot be read.
+        """
         try:
-            return self._zf.read(name)
+            info = self._zf.getinfo(name)
+        except KeyError:
+            raise ModelFileError(f"{self.path}: no member {name} (expected {self.what})") from None
+        cap = max(INFLATION_FLOOR, MAX_INFLATION * info.compress_size)
+        if limit is not None:
+            cap = min(cap, limit)
+        cap_text, hostile = f"its cap of {cap:,} bytes", f"(a damaged or hostile file; expected {self.what})"
+        if info.file_size > cap:
+            declared = f"declares {info.file_size:,} bytes, over {cap_text}"
+            raise ModelFileError(f"{self.path}: member {name} {declared}: refused before inflating it {hostile}")
+        try:
+            with self._zf.open(info) as member:
+                data = member.read(cap + 1)  # inflates at most cap + 1 bytes, whatever the header declared
         except Exception as e:  # a bad CRC, a truncated or undecodable member
             raise ModelFileError(f"{self.path}: member {name} cannot be read ({type(e).__name__}: {e})") from None
+        if len(data) > cap:
+            past = f"inflates past {cap_text} (it declares {info.file_size:,})"
+            raise ModelFileError(f"{self.path}: member {name} {past}: refused {hostile}")
+        return data
 
     def __enter__(self) -> ZipReader:
         return self

@@ -29,15 +29,21 @@ from typing import Any
 import torch
 
 from caid_algo.common.files import ModelFileError, ZipReader, read_json
+from cmarl_envs.core.checks import shown as _shown
 
 FORMAT = "caid_algo.model"
 FORMAT_VERSION = 3
 READ_VERSIONS = (2, 3)  # the formats load() reads; older hyperparameters pass through _hparams_from_file
 MEMBERS = ("data.json", "rng_states.json", "parameters.pt")
+#: the most each JSON member may hold (a model's is about 1 kB and 4 kB per env copy); parameters.pt is capped
+#: by its stored size alone (:meth:`~caid_algo.common.files.ZipReader.read`)
+MEMBER_LIMITS = {"data.json": 16 * 2**20, "rng_states.json": 64 * 2**20, "parameters.pt": None}
 WHAT = f"a caid_algo model file ({FORMAT} format {FORMAT_VERSION}, written by save())"
 _DATA_KEYS = {"format", "format_version", "class", "hparams", "dims", "counters", "env", "resume", "versions"}
 _COUNTERS = ("num_timesteps", "n_episodes", "n_updates", "last_target_episode", "episodes_since_train")
 _DIMS = ("n_agents", "obs_dim", "state_dim", "n_actions")
+#: what ``env`` holds (:func:`~caid_algo.common.task_info.describe_env`), each key optional, each value may be null
+_ENV_KEYS = {"id": str, "name": str, "kwargs": dict, "context": dict}
 
 
 def model_members(data: dict[str, Any], rng_states: dict[str, Any], parameters: dict[str, Any]) -> dict[str, bytes]:
@@ -89,8 +95,16 @@ def _check_data(path: str, data: Any, expected_class: str) -> dict[str, Any]:
     if (not isinstance(resume, dict) or type(resume.get("at_boundary")) is not bool
             or not _is_count(resume.get("n_envs"), 1)):  # fmt: skip
         raise ModelFileError(f"{path}: data.json resume must be {{'at_boundary': bool, 'n_envs': int >= 1}}")
-    if data["env"] is not None and not isinstance(data["env"], dict):
-        raise ModelFileError(f"{path}: data.json env must be null or an object")
+    env = data["env"]
+    if env is not None and (
+        not isinstance(env, dict) or not set(env) <= set(_ENV_KEYS)
+        or not all(env.get(k) is None or isinstance(env[k], kind) for k, kind in _ENV_KEYS.items())
+    ):  # fmt: skip
+        expected = ", ".join(f"{k!r}: {kind.__name__} or null" for k, kind in _ENV_KEYS.items())
+        raise ModelFileError(f"{path}: data.json env must be null or {{{expected}}}, got {_shown(env)}")
+    versions = data["versions"]
+    if not isinstance(versions, dict) or not all(isinstance(v, str) for v in versions.values()):
+        raise ModelFileError(f"{path}: data.json versions must map package names to version strings")
     return data
 
 
@@ -126,7 +140,7 @@ def read_model(path: str, expected_class: str) -> tuple[dict[str, Any], Any, dic
             )
         if sorted(names) != sorted(MEMBERS):
             raise ModelFileError(f"{path}: holds members {sorted(names)}, expected exactly {list(MEMBERS)} ({WHAT})")
-        members = {name: zf.read(name) for name in MEMBERS}
+        members = {name: zf.read(name, MEMBER_LIMITS[name]) for name in MEMBERS}
     data = _check_data(path, read_json(path, "data.json", members["data.json"]), expected_class)
     rng_states = read_json(path, "rng_states.json", members["rng_states.json"])
     try:

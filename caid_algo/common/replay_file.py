@@ -22,6 +22,8 @@ from caid_algo.common.runner import JointDims
 
 FORMAT = "caid_algo.replay_buffer"
 FORMAT_VERSION = 1
+#: the most ``meta.npy`` (JSON of a few counters and one generator state) may hold
+META_LIMIT = 2**20
 WHAT = f"a caid_algo replay buffer ({FORMAT} format {FORMAT_VERSION}, written by save_replay_buffer())"
 #: the dtype of each episode field, and its shape from (length L, dims)
 _FIELDS: dict[str, tuple[np.dtype[Any], Any]] = {
@@ -99,7 +101,7 @@ def read_buffer(path: str, buffer: EpisodeReplayBuffer, dims: JointDims) -> None
     with ZipReader(path, WHAT) as zf:
         if "meta.npy" not in zf.names:
             raise ModelFileError(f"{path}: no meta.npy member (a pickle written before format 1?); expected {WHAT}")
-        meta_array = read_npy(path, "meta.npy", zf.read("meta.npy"))
+        meta_array = read_npy(path, "meta.npy", zf.read("meta.npy", META_LIMIT))
         if meta_array.dtype.kind != "U" or meta_array.ndim != 0:
             raise ModelFileError(f"{path}: meta.npy must be a 0-d string array")
         meta = _check_meta(path, read_json(path, "meta.npy", str(meta_array).encode()), buffer, dims)
