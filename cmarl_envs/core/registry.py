@@ -29,6 +29,10 @@ TASKS: MappingProxyType[str, str] = MappingProxyType(
         "traffic_grid3x4": "cmarl_envs.traffic.grid_v0",
         "traffic_grid4x4": "cmarl_envs.traffic.grid_v0",
         "traffic_net": "cmarl_envs.traffic.net_v0",
+        "traffic_jinan_3x4": "cmarl_envs.traffic.city_v0",
+        "traffic_hangzhou_4x4": "cmarl_envs.traffic.city_v0",
+        "traffic_newyork_16x1": "cmarl_envs.traffic.city_v0",
+        "traffic_cityflow": "cmarl_envs.traffic.city_v0",
     }
 )
 
@@ -38,6 +42,9 @@ PRESETS: MappingProxyType[str, dict[str, Any]] = MappingProxyType(
         **{name: {"scenario": name} for name, module in TASKS.items() if module.startswith("cmarl_envs.skirmish.")},
         "traffic_grid3x4": {"rows": 3, "cols": 4},
         "traffic_grid4x4": {"rows": 4, "cols": 4},
+        "traffic_jinan_3x4": {"city": "jinan_3x4"},
+        "traffic_hangzhou_4x4": {"city": "hangzhou_4x4"},
+        "traffic_newyork_16x1": {"city": "newyork_16x1"},
     }
 )
 

@@ -152,11 +152,32 @@ class Simulation:
         for tls, state in zip(tls_ids, states):
             set_state(tls, state)
 
-    def add_vehicles(self, ids: Sequence[str], routes: Sequence[str], departs: Sequence[float]) -> None:
-        """Schedule vehicles on predefined routes (departure times may lie in the future)."""
+    def add_vehicles(
+        self,
+        ids: Sequence[str],
+        routes: Sequence[str],
+        departs: Sequence[float],
+        types: Sequence[str] | None = None,
+    ) -> None:
+        """Schedule vehicles on predefined routes (departure times may lie in the future), of
+        SUMO's default vehicle type or of the given ``vType`` ids."""
         add = self.api.vehicle.add
-        for vid, route, depart in zip(ids, routes, departs):
-            add(vid, route, depart=f"{depart:.2f}", departLane="best", departSpeed="max")
+        if types is None:
+            for vid, route, depart in zip(ids, routes, departs):
+                add(vid, route, depart=f"{depart:.2f}", departLane="best", departSpeed="max")
+        else:
+            for vid, route, depart, vtype in zip(ids, routes, departs, types):
+                add(vid, route, typeID=vtype, depart=f"{depart:.2f}", departLane="best", departSpeed="max")
+
+    def lane_mean_speeds(self) -> NDArray[np.float64]:
+        """Mean speed (m/s) of the vehicles on each lane, last step; SUMO gives an empty lane's speed limit."""
+        get = self.api.lane.getLastStepMeanSpeed
+        return np.fromiter((get(x) for x in self.lanes), float, len(self.lanes))
+
+    def lane_speed_limits(self) -> NDArray[np.float64]:
+        """Each lane's speed limit, m/s."""
+        get = self.api.lane.getMaxSpeed
+        return np.fromiter((get(x) for x in self.lanes), float, len(self.lanes))
 
     def lane_counts(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Vehicles and halting vehicles (speed < 0.1 m/s) on each lane, last step."""

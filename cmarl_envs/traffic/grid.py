@@ -25,9 +25,10 @@ greens of any signal (2 on netgenerate grids: north-south, east-west, each with
 permissive left turns; 4 with turn lanes: through and protected left per axis). A signal
 with fewer greens has its extra actions masked out. Choosing a different green than the
 current one shows ``yellow_time`` seconds of yellow on the links that lose their green,
-then the new green. Decisions every ``delta_time`` seconds; a green must stay at least
-``min_green`` seconds, and until then the action mask allows only the current green (the
-engine rejects any other action).
+then the new green (``yellow_time`` may equal ``delta_time``, as in PyTSC: the whole step
+is yellow and the new green starts with the next step). Decisions every ``delta_time``
+seconds; a green must stay at least ``min_green`` seconds, and until then the action mask
+allows only the current green (the engine rejects any other action).
 
 ## Observation Space
 ``Box(-inf, inf, (G + 1 + 2L,), float32)``, values in [0, 1], with L the most incoming
@@ -322,8 +323,8 @@ class TrafficGridTask(BatchedTask):
                 raise TypeError(f"{key} must be a positive whole number of seconds, got {shown(value)}")
             if int(value) != value or value < 1:
                 raise ValueError(f"{key}={value!r}: expected a positive whole number of seconds")
-        if yellow_time >= delta_time:
-            raise ValueError(f"yellow_time={yellow_time} must be shorter than delta_time={delta_time}")
+        if yellow_time > delta_time:
+            raise ValueError(f"yellow_time={yellow_time} must not be longer than delta_time={delta_time}")
 
     def _index_lanes(self) -> None:
         """Index arrays over the tracked lanes: every incoming lane, then outgoing-only lanes."""
@@ -478,15 +479,7 @@ class TrafficGridTask(BatchedTask):
     def _advance(self, a: NDArray[np.int64]) -> None:
         sim = self.sim
         t0, t1 = self.time, self.time + self.delta_time
-        if self.routes is not None:
-            arr = self.arrivals
-            stop = int(np.searchsorted(arr.depart, t1, side="left"))
-            k = np.arange(self.next_vehicle, stop)
-            if len(k):
-                sim.add_vehicles(
-                    [f"v{j}" for j in k], [self.routes.route_ids[r] for r in arr.route[k]], arr.depart[k].tolist()
-                )
-            self.next_vehicle = stop
+        self._insert_vehicles(t1)
         switch = np.flatnonzero(a != self.green)
         if len(switch):
             ids = [self.tls_ids[i] for i in switch]
@@ -523,6 +516,19 @@ class TrafficGridTask(BatchedTask):
             scale = self.delta_time * self.signal_capacity
             self._individual = ((before - self.waiting) / scale)[None]
             self._reward = np.array([(before.sum() - self.waiting.sum()) / scale.sum()])
+
+    def _insert_vehicles(self, t1: float) -> None:
+        """Schedule the generated vehicles departing before ``t1`` (a route file's SUMO inserts itself)."""
+        if self.routes is None:
+            return
+        arr = self.arrivals
+        stop = int(np.searchsorted(arr.depart, t1, side="left"))
+        k = np.arange(self.next_vehicle, stop)
+        if len(k):
+            self.sim.add_vehicles(
+                [f"v{j}" for j in k], [self.routes.route_ids[r] for r in arr.route[k]], arr.depart[k].tolist()
+            )
+        self.next_vehicle = stop
 
     def _accumulated_waiting(self, results: dict[str, dict[int, Any]]) -> NDArray[np.float64]:
         """W per signal: the waiting time each vehicle on its incoming lanes accumulated on that lane.

@@ -15,6 +15,15 @@ Benchmarks define these differently (see ``docs/traffic.md``); ours are:
   vehicles due to depart that SUMO could not insert yet; ``finished_trips``; ``departed``;
 * ``teleports``: vehicles SUMO teleported so far (0 unless ``time_to_teleport`` is set
   and ``on_teleport="count"``: by default a teleport raises).
+
+The CityFlow cities (:mod:`cmarl_envs.traffic.city`) add PyTSC's network-wide pair, the
+columns of the CAID paper's Table 1 with the travel time above:
+
+* ``network_queue``: the time average, over decision steps, of the halting vehicles on every
+  lane of the network (PyTSC's ``n_queued``, CityFlow's lane waiting counts summed);
+* ``speed_delay``: the time average of 1 - the mean, over every lane, of the lane's mean
+  speed / its speed limit, an empty lane counting as speed 0 (PyTSC's ``mean_delay``;
+  dimensionless, in [0, 1]).
 """
 
 from __future__ import annotations
@@ -22,6 +31,9 @@ from __future__ import annotations
 from typing import Any
 
 from cmarl_envs.traffic._sumo import Simulation
+
+#: the network-wide metrics of the CityFlow cities (``EpisodeMetrics(network=True)``).
+NETWORK_METRIC_NAMES = ("network_queue", "speed_delay")
 
 METRIC_NAMES = (
     "mean_queue",
@@ -41,10 +53,12 @@ class EpisodeMetrics:
     """Accumulates one episode's queue samples; reads trip statistics from SUMO at the end.
 
     :param n_signals: signals in the network (for the per-signal queue).
+    :param network: also report :data:`NETWORK_METRIC_NAMES` (fed by :meth:`add_network`).
     """
 
-    def __init__(self, n_signals: int) -> None:
+    def __init__(self, n_signals: int, network: bool = False) -> None:
         self.n_signals = n_signals
+        self.network = network
         self.reset()
 
     def reset(self) -> None:
@@ -52,14 +66,31 @@ class EpisodeMetrics:
         self.queue_sum = 0.0
         self.samples = 0
         self.teleports = 0
+        self.network_queue_sum = 0.0
+        self.speed_delay_sum = 0.0
+        self.network_samples = 0
 
     def add_queue(self, total_halting: float) -> None:
         """Record one decision step's total halting vehicles."""
         self.queue_sum += total_halting
         self.samples += 1
 
+    def add_network(self, total_halting: float, speed_delay: float) -> None:
+        """Record one decision step's halting vehicles on every lane and its speed delay."""
+        self.network_queue_sum += total_halting
+        self.speed_delay_sum += speed_delay
+        self.network_samples += 1
+
     def summary(self, sim: Simulation | None) -> dict[str, Any]:
         """The metrics of the episode so far (all zero before its first step)."""
+        out = self._trip_summary(sim)
+        if self.network:
+            k = max(self.network_samples, 1)
+            out["network_queue"] = self.network_queue_sum / k
+            out["speed_delay"] = self.speed_delay_sum / k
+        return out
+
+    def _trip_summary(self, sim: Simulation | None) -> dict[str, Any]:
         if sim is None or not sim.started or self.samples == 0:
             counts = ("finished_trips", "departed", "vehicles_in_network", "vehicles_waiting_to_enter", "teleports")
             return {k: 0 if k in counts else 0.0 for k in METRIC_NAMES}

@@ -67,7 +67,7 @@ def test_presets_spaces():
     with pytest.raises(ValueError, match="num_envs"):
         cmarl_envs.core.registry.task_module("traffic_grid4x4").task_class(num_envs=2)
     with pytest.raises(ValueError, match="yellow_time"):
-        cmarl_envs.make("traffic_grid3x4", yellow_time=5, delta_time=5)
+        cmarl_envs.make("traffic_grid3x4", yellow_time=6, delta_time=5)
     with pytest.raises(ValueError, match="backend"):
         cmarl_envs.make("traffic_grid3x4", backend="cityflow")
 
