@@ -131,6 +131,35 @@ def _cells() -> dict[str, Cell]:
         cells[f"{race}_5_vs_5__random"] = Cell(f"{race}_5_vs_5", env_id, RANDOM, "random", 0,
                                                env_kwargs={"permute_agents": True}, metric="battle_won_mean",
                                                group="skirmish")  # fmt: skip
+    cells.update(_table1_cells())
+    return cells
+
+
+#: the paper's Table 1 (issue 25): the CityFlow cities, CAID, its three ablations and QMIX
+CITIES = {"jinan_3x4": "cmarl_envs/TrafficJinan3x4-v0", "hangzhou_4x4": "cmarl_envs/TrafficHangzhou4x4-v0",
+          "newyork_16x1": "cmarl_envs/TrafficNewyork16x1-v0"}  # fmt: skip
+#: the constructor's spelling of the paper's ablations (Section 5.3)
+ABLATIONS = {"caid_wo_ai": ("CAID w/o AI", {"identities": "none"}),
+             "caid_wo_st": ("CAID w/o ST", {"identities": "greedy"}),
+             "caid_wo_cs": ("CAID w/o CS", {"contextual_state": False})}  # fmt: skip
+#: Table 1's budget: the paper's 2M steps where the measured cost allows (see study_notes.md, "Table 1's plan")
+TABLE1_STEPS = 1_000_000
+
+
+def _table1_cells() -> dict[str, Cell]:
+    cells = {}
+    for city, env_id in CITIES.items():
+        cells[f"{city}__caid"] = Cell(city, env_id, "CAID", "CAID", TABLE1_STEPS, metric="network_queue_mean",
+                                      group="table1")  # fmt: skip
+        cells[f"{city}__qmix"] = Cell(city, env_id, "QMIX", "QMIX", TABLE1_STEPS, metric="network_queue_mean",
+                                      group="table1")  # fmt: skip
+    for name, (label, kwargs) in ABLATIONS.items():
+        cells[f"jinan_3x4__{name}"] = Cell("jinan_3x4", CITIES["jinan_3x4"], "CAID", label, TABLE1_STEPS, kwargs,
+                                           metric="network_queue_mean", group="table1")  # fmt: skip
+    # the pilot that measures the cost per step (20k steps of each) before the long runs
+    for algo in ("CAID", "QMIX"):
+        cells[f"table1_pilot__{algo.lower()}"] = Cell("jinan_3x4", CITIES["jinan_3x4"], algo, algo, 20_000,
+                                                      metric="network_queue_mean", group="table1_pilot")  # fmt: skip
     return cells
 
 
