@@ -15,10 +15,13 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
-from cmarl_envs.core.checks import check_bool, check_optional_mapping, is_integer, shown
+from cmarl_envs.core.checks import check_bool, check_options, is_integer, shown
 from cmarl_envs.core.context import ContextFeature, Selector, context_space
 from cmarl_envs.core.engine import EPISODE_PREFIX, ContextualBatch
 from cmarl_envs.core.task import BatchedTask
+
+#: the keys ``reset(options=...)`` of a parallel env takes.
+RESET_OPTIONS = ("context",)
 
 
 def observation_box(obs_dim: int) -> spaces.Box:
@@ -161,12 +164,19 @@ class CMARLParallelEnv(ParallelEnv):
     ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
         """Start an episode; ``options={"context": {...}}`` pins features for it only.
 
+        ``"context"`` is the one option key; it takes any of the features,
+        ``agent_to_entity``, and ``env.context`` as it is (its derived ``schedule`` must be
+        the one its features give). The key ``"reset_mask"`` belongs to vector envs, which
+        remove it before they reset their sub-envs.
+
         :raises TypeError: for a seed that is not an integer (``1.9``, ``"1"``, ``True``) or
             ``options`` / ``options["context"]`` that are not dicts.
+        :raises ValueError: for an option key other than ``"context"`` (a typo such as
+            ``"contxt"`` would otherwise give a random context without a word).
         :raises RuntimeError: after :meth:`close`.
         """
         self._require_open()
-        pinned = (check_optional_mapping("options", options) or {}).get("context")
+        pinned = check_options("options", options, RESET_OPTIONS).get("context")
         self.engine.reset([0], seeds=[seed], pinned=[pinned])
         self._started = True
         self.agents = list(self.possible_agents)

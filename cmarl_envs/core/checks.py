@@ -113,3 +113,24 @@ def check_optional_mapping(name: str, value: Any) -> Mapping[Any, Any] | None:
     if value is not None and not isinstance(value, Mapping):
         raise TypeError(f"{name} must be None or a dict, got {shown(value)} ({type(value).__name__})")
     return value
+
+
+def check_options(name: str, value: Any, known: Collection[str]) -> dict[str, Any]:
+    """None (read as ``{}``) or a dict whose keys are all in ``known``.
+
+    ``reset(options=...)`` takes a few named keys; a typo (``"contxt"``) must not be ignored,
+    which would silently give a random episode instead of the one asked for.
+
+    :raises TypeError: for anything but None or a dict.
+    :raises ValueError: for a key not in ``known``, naming the known ones.
+    """
+    options = check_optional_mapping(name, value)
+    if options is None:
+        return {}
+    unknown = [k for k in options if not isinstance(k, str) or k not in known]
+    if unknown:
+        raise ValueError(
+            f"{name} has unknown key(s) {', '.join(shown(k) for k in unknown)}: "
+            f"expected keys among {sorted(known)}"
+        )
+    return dict(options)

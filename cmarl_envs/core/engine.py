@@ -18,7 +18,8 @@ from cmarl_envs.core.checks import check_bool, check_optional_int, check_optiona
 from cmarl_envs.core.context import ContextSampler, Selector
 from cmarl_envs.core.task import BatchedTask
 
-_RESERVED_CONTEXT_KEYS = ("agent_to_entity",)
+#: keys of ``env.context`` that are not features: the permutation, and the schedule derived from the features.
+_DERIVED_CONTEXT_KEYS = ("agent_to_entity", "schedule")
 MASKED_ACTION_POLICIES = ("raise", "noop")
 
 EPISODE_KEY = "cmarl_episode"
@@ -141,11 +142,8 @@ class ContextualBatch:
         pinned = [None] * len(env_ids) if pinned is None else list(pinned)
         for p in pinned:
             check_optional_mapping("options['context']", p)
-        for b, p in zip(env_ids, pinned):  # validate pinned contexts before touching any state
-            if p is not None:
-                self.samplers[b].validate({k: v for k, v in p.items() if k != "agent_to_entity"})
-                if "agent_to_entity" in p:
-                    self._check_permutation(p["agent_to_entity"])
+        # validate pinned contexts before touching any state
+        pinned = [self.check_pinned(int(b), p) for b, p in zip(env_ids, pinned)]
         new_contexts = []
         for k, b in enumerate(env_ids):
             if seeds[k] is not None:
@@ -161,6 +159,51 @@ class ContextualBatch:
         self.done[env_ids] = False
         self.terminated[env_ids] = False
         self.truncated[env_ids] = False
+
+    def check_pinned(self, b: int, pinned: Mapping[str, Any] | None) -> dict[str, Any] | None:
+        """A pinned context (``reset(options={"context": ...})``) checked, in canonical form.
+
+        It takes any of the task's features, ``agent_to_entity`` (a permutation of the agents)
+        and, so that ``env.context`` can be passed back as it is, the keys the engine derives:
+        ``schedule`` is accepted when it is exactly the schedule that the context's features
+        give (it needs every feature then) and is then dropped, since the features fix it.
+
+        :raises TypeError: for a context that is not a dict.
+        :raises ValueError: for an unknown feature, a value out of range, a bad permutation or
+            a schedule other than the features' own.
+        """
+        check_optional_mapping("options['context']", pinned)
+        if pinned is None:
+            return None
+        sampler = self.samplers[b]
+        values = sampler.validate({k: v for k, v in pinned.items() if k not in _DERIVED_CONTEXT_KEYS})
+        out = dict(values)
+        if "agent_to_entity" in pinned:
+            out["agent_to_entity"] = self._check_permutation(pinned["agent_to_entity"])
+        if "schedule" in pinned:
+            self._check_schedule(pinned["schedule"], values)
+        return out
+
+    def _check_schedule(self, given: Any, values: Mapping[str, Any]) -> None:
+        missing = [name for name in self.features if name not in values]
+        if missing:
+            raise ValueError(
+                f"context 'schedule' = {shown(given)}: the schedule is derived from the context's features, so it "
+                f"is accepted only next to all of them (as env.context gives them); missing {missing}. "
+                "Leave 'schedule' out to pin some features"
+            )
+        derived = self.task.schedule(dict(values))
+        if derived is None:
+            raise ValueError(f"context 'schedule' = {shown(given)}: this task has no in-episode schedule")
+        try:
+            same = bool(given == derived)
+        except Exception:  # an array or another value without a plain equality
+            same = False
+        if not same:
+            raise ValueError(
+                f"context 'schedule' = {shown(given)} differs from {derived}, the schedule these features give: "
+                "it is derived from them (leave it out, or change the features it comes from)"
+            )
 
     def _draw_context(self, b: int, pinned: Mapping[str, Any] | None) -> dict[str, Any]:
         rng = self.rngs[b]

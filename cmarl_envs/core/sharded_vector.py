@@ -54,10 +54,10 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from cmarl_envs.core.checks import check_int, check_optional_mapping, check_seed, is_integer, shown
+from cmarl_envs.core.checks import check_int, check_options, check_seed, is_integer, shown
 from cmarl_envs.core.engine import EPISODE_KEY, ContextualBatch
 from cmarl_envs.core.task import BatchedTask
-from cmarl_envs.core.vector import BatchedJointVectorEnv
+from cmarl_envs.core.vector import VECTOR_RESET_OPTIONS, BatchedJointVectorEnv, reset_mask
 
 #: seconds ``close()`` waits for a worker to exit by itself before terminating it.
 JOIN_TIMEOUT = 5.0
@@ -363,6 +363,7 @@ class ShardedVectorEnv(VectorEnv):
             raise
         self._checker: SimpleNamespace | None = self._action_checker(probe.engine)
         self._context_ids: list[str] = [""] * num_envs
+        self._ever_reset = np.zeros(num_envs, bool)
         self._started = False
 
     # ------------------------------------------------------------------ set-up
@@ -490,22 +491,13 @@ class ShardedVectorEnv(VectorEnv):
         """
         if self.closed:
             raise RuntimeError("this vector env is closed: build a new one")
-        options = check_optional_mapping("options", options) or {}
-        mask = np.asarray(options.get("reset_mask", np.ones(self.num_envs, bool)))
-        if mask.dtype != bool or mask.shape != (self.num_envs,):
-            raise ValueError(
-                f"reset_mask must be a bool array of shape ({self.num_envs},), got {shown(options.get('reset_mask'))}"
-            )
+        options = check_options("options", options, VECTOR_RESET_OPTIONS)
+        mask = reset_mask(options, self.num_envs, self._ever_reset)
         ids = np.flatnonzero(mask)
         seeds = self._seeds(seed)
         pinned = options.get("context")
         if ids.size:  # what ContextualBatch.reset checks before it touches an episode
-            check_optional_mapping("options['context']", pinned)
-            if pinned is not None:
-                engine = self._probe.engine
-                engine.samplers[0].validate({k: v for k, v in pinned.items() if k != "agent_to_entity"})
-                if "agent_to_entity" in pinned:
-                    engine._check_permutation(pinned["agent_to_entity"])
+            self._probe.engine.check_pinned(0, pinned)
         replies = self._broadcast(
             [("reset", (seeds[lo:hi], {"reset_mask": mask[lo:hi], "context": pinned})) for lo, hi in self.bounds]
         )
@@ -514,6 +506,7 @@ class ShardedVectorEnv(VectorEnv):
             contexts += reply["contexts"]
             self._context_ids[lo:hi] = reply["context_ids"]
         self._started = True
+        self._ever_reset[ids] = True
         present = np.zeros(self.num_envs, bool)
         present[ids] = True
         context = np.full(self.num_envs, None, dtype=object)

@@ -19,7 +19,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from cmarl_envs.core.checks import check_int, check_optional_mapping, check_seed, is_integer, shown
+from cmarl_envs.core.checks import check_int, check_options, check_seed, is_integer, shown
 from cmarl_envs.core.engine import EPISODE_KEY, ContextualBatch
 from cmarl_envs.core.task import BatchedTask
 
@@ -40,6 +40,31 @@ def joint_action_space(n_agents: int, n_actions: int | None, continuous_shape: t
     if continuous_shape is not None:
         return spaces.Box(-1.0, 1.0, shape=(n_agents, *continuous_shape), dtype=np.float32)
     return spaces.MultiDiscrete([n_actions] * n_agents)
+
+
+#: the keys ``reset(options=...)`` of a vector env takes.
+VECTOR_RESET_OPTIONS = ("context", "reset_mask")
+
+
+def reset_mask(options: Mapping[str, Any], num_envs: int, ever_reset: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """``options["reset_mask"]`` (all True when absent), checked: a ``[num_envs]`` bool array that
+    leaves no env without its first reset (an env never reset would accept steps from no state).
+
+    :param ever_reset: ``[num_envs]`` whether each env has been reset before.
+    :raises ValueError: for another shape or dtype, or a mask that skips an env never reset.
+    """
+    given = options.get("reset_mask")
+    mask = np.ones(num_envs, bool) if given is None else np.asarray(given)
+    if mask.dtype != bool or mask.shape != (num_envs,):
+        raise ValueError(f"reset_mask must be a bool array of shape ({num_envs},), got {shown(given)}")
+    never = np.flatnonzero(~mask & ~ever_reset)
+    if never.size:
+        listed = never[:10].tolist() + (["..."] if never.size > 10 else [])
+        raise ValueError(
+            f"reset_mask={shown(given)} leaves env(s) {listed} without a first reset: the first reset() "
+            "must reset every env (no reset_mask, or one that is True there)"
+        )
+    return mask
 
 
 class BatchedJointVectorEnv(VectorEnv):
@@ -88,6 +113,7 @@ class BatchedJointVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.metadata = {**self.metadata, "render_fps": task.render_fps, "name": task.name}
         self._autoreset = np.zeros(num_envs, bool)
+        self._ever_reset = np.zeros(num_envs, bool)
         self._started = False
 
     def reset(
@@ -100,12 +126,8 @@ class BatchedJointVectorEnv(VectorEnv):
         """
         if self.closed:
             raise RuntimeError("this vector env is closed: build a new one")
-        options = check_optional_mapping("options", options) or {}
-        mask = np.asarray(options.get("reset_mask", np.ones(self.num_envs, bool)))
-        if mask.dtype != bool or mask.shape != (self.num_envs,):
-            raise ValueError(
-                f"reset_mask must be a bool array of shape ({self.num_envs},), got {shown(options.get('reset_mask'))}"
-            )
+        options = check_options("options", options, VECTOR_RESET_OPTIONS)
+        mask = reset_mask(options, self.num_envs, self._ever_reset)
         ids = np.flatnonzero(mask)
         if is_integer(seed):
             seeds: list[int | None] = [check_seed("seed", seed) + i for i in range(self.num_envs)]
@@ -123,6 +145,7 @@ class BatchedJointVectorEnv(VectorEnv):
         pinned = options.get("context")
         self.engine.reset(ids, seeds=[seeds[i] for i in ids], pinned=[pinned] * len(ids))
         self._autoreset[ids] = False
+        self._ever_reset[ids] = True
         self._started = True
         return self._observation(), self._reset_info(ids)
 

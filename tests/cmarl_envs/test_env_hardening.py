@@ -62,6 +62,8 @@ JUNK = st.one_of(
     st.lists(st.integers(0, 3), max_size=5),
     st.lists(st.lists(st.floats(0, 2), min_size=2, max_size=2), min_size=2, max_size=4),
     st.dictionaries(st.sampled_from(["context", "x", "reset_mask"]), st.integers(0, 3), max_size=2),
+    st.dictionaries(st.sampled_from(["context", "contxt", "Context", 0, None]), st.just({}), max_size=2),
+    st.lists(st.booleans(), min_size=2, max_size=2).map(lambda v: {"reset_mask": np.array(v)}),
 )
 
 #: JUNK as one branch of a ``one_of`` (a bare ``one_of`` would be flattened into its 16 branches)
@@ -203,10 +205,27 @@ def test_reset_seeds_and_options_are_checked(name, seed, options):
         return
     assert seed is None or is_integer(seed), f"seed={seed!r} accepted"
     assert options is None or isinstance(options, dict), f"options={options!r} accepted"
+    assert options is None or set(options) <= {"context"}, f"options={options!r} accepted (issue 28)"
     if seed is not None:
         first = env.context
         env.reset(seed=int(seed), options=options)
         assert env.context == first, "the same seed gives the same episode"
+
+
+@PROPERTY
+@given(name=st.sampled_from(["balance", "protoss_5_vs_5"]), seed=JUNK, options=JUNK)
+def test_vector_env_first_reset_options_are_checked(name, seed, options):
+    """Issue 28: unknown option keys, and a first reset that would leave an env never reset, are refused."""
+    CASES["vector reset"] += 1
+    vec = cmarl_envs.core.registry.make_vector(name, num_envs=2)
+    if refused(lambda: vec.reset(seed=seed, options=options), "vector reset") is not None:
+        with pytest.raises(RuntimeError, match="reset"):
+            vec.step(np.ones((2, vec.engine.n_agents), np.int64))
+        return
+    assert options is None or set(options) <= {"context", "reset_mask"}, f"options={options!r} accepted"
+    mask = (options or {}).get("reset_mask")
+    assert mask is None or (isinstance(mask, np.ndarray) and mask.dtype == bool and mask.all()), f"{mask!r} accepted"
+    assert not vec.engine.done.any(), "every env is in an episode after the first reset"
 
 
 def test_the_issue_cases_of_reset():
@@ -458,5 +477,5 @@ def test_zz_case_count():
     total = sum(CASES.values())
     print(f"\nhypothesis cases generated: {total} {dict(sorted(CASES.items()))}")
     print(f"outcomes: {dict(sorted(OUTCOMES.items()))}")
-    if len(CASES) == 7:  # the whole file ran
+    if len(CASES) == 8:  # the whole file ran
         assert total >= 400
