@@ -130,7 +130,6 @@ def check_options(name: str, value: Any, known: Collection[str]) -> dict[str, An
     unknown = [k for k in options if not isinstance(k, str) or k not in known]
     if unknown:
         raise ValueError(
-            f"{name} has unknown key(s) {', '.join(shown(k) for k in unknown)}: "
-            f"expected keys among {sorted(known)}"
+            f"{name} has unknown key(s) {', '.join(shown(k) for k in unknown)}: expected keys among {sorted(known)}"
         )
     return dict(options)

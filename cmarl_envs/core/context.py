@@ -255,8 +255,14 @@ class ContextSampler:
     def _select(self, rng: np.random.Generator, ids: list[Any]) -> Any:
         if callable(self.selector):
             key = self.selector(rng, ids, self._episode)
-            if key not in self.contexts:
-                raise ValueError(f"context_selector returned {key!r}, which is not one of {ids}")
+            try:
+                known = key in self.contexts
+            except TypeError:  # unhashable: a list, a dict, an array
+                known = False
+            if not known:
+                raise ValueError(
+                    f"context_selector returned {shown(key)} ({type(key).__name__}): expected one of the ids {ids}"
+                )
             return key
         if self.selector == "random":
             return ids[int(rng.integers(len(ids)))]

@@ -96,7 +96,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cmarl_envs.core.base import CMARLParallelEnv
-from cmarl_envs.core.checks import check_bool, check_choice, check_optional_int
+from cmarl_envs.core.checks import check_bool, check_choice, check_optional_int, is_real, shown
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.core.task import BatchedTask
 from cmarl_envs.skirmish import _kernel, ai, scenarios, sim
@@ -163,9 +163,11 @@ class SkirmishTask(BatchedTask):
         if check_bool("continuous_actions", continuous_actions):
             raise ValueError("skirmish has discrete actions only: continuous_actions=True is not supported")
         check_choice("difficulty", difficulty, ai.DIFFICULTIES)
-        real = isinstance(step_seconds, (int, float)) and not isinstance(step_seconds, bool)
-        if not real or not 0 < step_seconds < float("inf"):
-            raise ValueError(f"step_seconds={step_seconds!r}: expected a positive number of seconds")
+        expected = "step_seconds must be a positive finite number of seconds"
+        if not is_real(step_seconds):  # numpy floats and integers count; bools and strings do not
+            raise TypeError(f"{expected}, got {shown(step_seconds)} ({type(step_seconds).__name__})")
+        if not 0.0 < float(step_seconds) < float("inf"):
+            raise ValueError(f"{expected}, got {float(step_seconds)}")
         if not isinstance(smacv2_observation_quirk, (bool, np.bool_)):
             raise ValueError(f"smacv2_observation_quirk={smacv2_observation_quirk!r}: expected True or False")
         self.scenario = sc = resolve_scenario(scenario, race, n_allies, n_enemies)

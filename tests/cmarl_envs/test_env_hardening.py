@@ -290,6 +290,19 @@ def test_context_values_are_checked_never_coerced(data, name):
         assert all(is_real(v) for v in value) and got == [float(v) for v in value], f"{value!r} arrived as {got!r}"
 
 
+@PROPERTY
+@given(returned=JUNK)
+def test_what_a_context_selector_returns_is_checked(returned):
+    """Issue 28: a callable selector's return value is an id of ``contexts``, or our error."""
+    CASES["selector"] += 1
+    contexts = {"a": {"package_mass": 2.0}, 3: {"package_mass": 9.0}}
+    env = cmarl_envs.make("balance", contexts=contexts, context_selector=lambda *_: returned)
+    if refused(lambda: env.reset(seed=0), "selector") is not None:
+        return
+    assert is_integer(returned) and returned == 3, f"{returned!r} accepted"
+    assert env.context["package_mass"] == 9.0
+
+
 def test_the_issue_cases_of_contexts():
     env = cmarl_envs.make("balance")
     for value in ("7.5", True, np.bool_(True), 3 + 0j):
@@ -477,5 +490,5 @@ def test_zz_case_count():
     total = sum(CASES.values())
     print(f"\nhypothesis cases generated: {total} {dict(sorted(CASES.items()))}")
     print(f"outcomes: {dict(sorted(OUTCOMES.items()))}")
-    if len(CASES) == 8:  # the whole file ran
+    if len(CASES) == 9:  # the whole file ran
         assert total >= 400
