@@ -22,6 +22,9 @@ from cmarl_envs.core.task import BatchedTask
 
 #: the keys ``reset(options=...)`` of a parallel env takes.
 RESET_OPTIONS = ("context",)
+#: keys ``reset`` accepts, ignores and warns about: PettingZoo's ``api_test`` and
+#: ``parallel_api_test`` pass ``options={"options": 1}`` to see that ``reset`` takes options.
+IGNORED_RESET_OPTIONS = {"options": "PettingZoo's API tests pass it; this env's only option key is 'context'"}
 
 
 def observation_box(obs_dim: int) -> spaces.Box:
@@ -172,11 +175,13 @@ class CMARLParallelEnv(ParallelEnv):
         :raises TypeError: for a seed that is not an integer (``1.9``, ``"1"``, ``True``) or
             ``options`` / ``options["context"]`` that are not dicts.
         :raises ValueError: for an option key other than ``"context"`` (a typo such as
-            ``"contxt"`` would otherwise give a random context without a word).
+            ``"contxt"`` would otherwise give a random context without a word); the key
+            ``"options"``, which PettingZoo's ``api_test`` passes to see that ``reset`` takes
+            options, is ignored with a ``UserWarning``.
         :raises RuntimeError: after :meth:`close`.
         """
         self._require_open()
-        pinned = check_options("options", options, RESET_OPTIONS).get("context")
+        pinned = check_options("options", options, RESET_OPTIONS, IGNORED_RESET_OPTIONS).get("context")
         self.engine.reset([0], seeds=[seed], pinned=[pinned])
         self._started = True
         self.agents = list(self.possible_agents)

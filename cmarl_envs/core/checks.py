@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import warnings
 from collections.abc import Collection, Mapping
 from typing import Any
 
@@ -115,21 +116,30 @@ def check_optional_mapping(name: str, value: Any) -> Mapping[Any, Any] | None:
     return value
 
 
-def check_options(name: str, value: Any, known: Collection[str]) -> dict[str, Any]:
+def check_options(
+    name: str, value: Any, known: Collection[str], ignored: Mapping[str, str] | None = None
+) -> dict[str, Any]:
     """None (read as ``{}``) or a dict whose keys are all in ``known``.
 
     ``reset(options=...)`` takes a few named keys; a typo (``"contxt"``) must not be ignored,
     which would silently give a random episode instead of the one asked for.
 
+    :param ignored: keys that a convention passes although they mean nothing here, with the
+        reason: each is dropped with a ``UserWarning`` that gives the reason.
+    :return: the options, a new dict without the ``ignored`` keys.
     :raises TypeError: for anything but None or a dict.
-    :raises ValueError: for a key not in ``known``, naming the known ones.
+    :raises ValueError: for a key not in ``known`` nor ``ignored``, naming the known ones.
     """
     options = check_optional_mapping(name, value)
     if options is None:
         return {}
-    unknown = [k for k in options if not isinstance(k, str) or k not in known]
+    ignored = ignored or {}
+    unknown = [k for k in options if not isinstance(k, str) or (k not in known and k not in ignored)]
     if unknown:
         raise ValueError(
             f"{name} has unknown key(s) {', '.join(shown(k) for k in unknown)}: expected keys among {sorted(known)}"
         )
-    return dict(options)
+    for key in options:
+        if key in ignored:
+            warnings.warn(f"{name}[{key!r}] is ignored: {ignored[key]}", UserWarning, stacklevel=3)
+    return {k: v for k, v in options.items() if k not in ignored}

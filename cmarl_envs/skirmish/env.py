@@ -36,6 +36,11 @@ are listed in entity order, so an agent's observation depends on the body it con
 not on the names.
 Sizes: 5v5 92 (Protoss) / 82; 5v6 101 / 90; 10v10 182 / 162; 10v11 191 / 170.
 
+**Dead agents stay in the episode** (SMAC's and SMACv2's convention): an agent whose unit
+dies keeps its name in ``env.agents`` until the episode ends, its observation is all zeros
+from then on, its only legal action is the no-op (0), and it receives the team reward.
+PettingZoo's ``api_test`` warns about an all-zero observation; that is this convention.
+
 ## State
 Per ally, in agent-name order: health, cooldown fraction (energy/200 for a medivac),
 (x - 16)/32, (y - 16)/32, [shield], 3 type bits; per enemy: health, (x - 16)/32, (y - 16)/32,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -51,3 +53,29 @@ def test_skirmish_step_seconds_takes_numpy_numbers(seconds):
 def test_skirmish_step_seconds_refuses_what_is_not_a_positive_number(seconds, error):
     with pytest.raises(error, match="step_seconds must be a positive finite number of seconds, got "):
         cmarl_envs.make("terran_5_vs_5", step_seconds=seconds)
+
+
+def test_a_dead_skirmish_agent_observes_zeros_until_the_episode_ends():
+    """SMAC's convention, kept and documented (the env's docstring and docs/skirmish.md)."""
+    env = cmarl_envs.make("protoss_5_vs_5", permute_agents=False)
+    _, infos = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    dead: set[str] = set()
+    checked = 0
+    while env.agents:
+        actions = {a: int(rng.choice(np.flatnonzero(infos[a]["action_mask"]))) for a in env.agents}
+        obs, rewards, _, _, infos = env.step(actions)
+        if not env.agents:
+            break
+        for a in env.agents:
+            if a in dead or env.task.battle.alive[0, int(a.split("_")[1])] == 0:
+                dead.add(a)
+                assert not obs[a].any(), f"{a} is dead: its observation is all zeros"
+                assert infos[a]["action_mask"].tolist() == [1] + [0] * (env.n_actions - 1)
+                assert rewards[a] == rewards["agent_0"]
+                checked += 1
+        assert env.agents == env.possible_agents, "the dead stay in the episode"
+    assert dead and checked > len(dead), "the seed gives an episode in which an agent dies before the end"
+    doc = (Path(__file__).parents[2] / "docs" / "skirmish.md").read_text()
+    for text in (doc, type(env).__doc__):
+        assert "observation is all" in " ".join(text.split()) and "zeros" in text and "until the episode ends" in text

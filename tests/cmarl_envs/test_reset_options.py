@@ -125,3 +125,16 @@ def test_a_schedule_on_a_task_without_one_is_refused():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="this task has no in-episode schedule"):
         env.reset(options={"context": {**env.context, "schedule": [{"name": "morning", "start": 0}]}})
+
+
+def test_pettingzoos_probe_key_is_ignored_with_a_warning():
+    """PettingZoo's api tests call ``reset(seed=0, options={"options": 1})``: warned, not refused."""
+    from pettingzoo.test import parallel_api_test
+
+    env = cmarl_envs.make("balance")
+    with pytest.warns(UserWarning, match=r"options\['options'\] is ignored: PettingZoo's API tests pass it"):
+        env.reset(seed=0, options={"options": 1})
+    with pytest.raises(ValueError, match=r"unknown key\(s\) 'contxt'"):
+        env.reset(seed=0, options={"options": 1, "contxt": {}})
+    with pytest.warns(UserWarning, match="is ignored"):
+        parallel_api_test(cmarl_envs.make("balance", masked_actions="noop"), num_cycles=5)
