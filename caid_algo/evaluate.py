@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from caid_algo.experiment.cli import StoreDict, positive_int
+from caid_algo.experiment.cli import StoreDict, algo_name, positive_int
 from caid_algo.experiment.spec import ALGOS, env_id_of
 
 
@@ -25,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m caid_algo.evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    p.add_argument("--algo", required=True, choices=ALGOS)
+    p.add_argument("--algo", required=True, type=algo_name, choices=ALGOS, help="the algorithm (any case: qmix)")
     p.add_argument("--env", required=True, help="a Gymnasium id or a cmarl task name")
     p.add_argument("--env-kwargs", nargs="+", action=StoreDict, default={}, metavar="KEY:VALUE")
     p.add_argument("--model", type=Path, required=True, help="a model file (final.zip, or a checkpoint's model.zip)")
@@ -35,6 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if not args.model.is_file():
         p.error(f"--model {str(args.model)!r}: no such file")
+    if "context_distribution" in args.env_kwargs:
+        p.error("--env-kwargs: context_distribution is set by --contexts")
     spec = RunSpec(args.algo, env_id_of(args.env), 0, 0, env_kwargs=args.env_kwargs, n_envs=args.n_envs)
     try:
         model = getattr(caid_algo, args.algo).load(str(args.model), device="cpu")
@@ -42,7 +44,10 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--model: {err}")
     out = {}
     for dist in args.contexts:
-        env = make_vec(spec, dist)
+        try:
+            env = make_vec(spec, dist)
+        except Exception as err:  # gymnasium's unknown id, the env's own checks of its kwargs
+            p.error(f"--env {spec.env_id!r} / --env-kwargs {spec.env_kwargs}: {type(err).__name__}: {err}")
         try:
             out[dist] = model.evaluate(args.episodes, env=env, seed=FINAL_SEED if dist == "train" else TEST_SEED)
         except ValueError as err:  # spaces that do not fit

@@ -25,12 +25,27 @@ import argparse
 import itertools
 import json
 import os
+import socket
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from caid_algo.experiment.cli import StoreDict, check_hyperparam_names, positive_int, split_run_settings
+from caid_algo.common.checks import check_int, check_real
+from caid_algo.experiment.cli import (
+    StoreDict,
+    algo_name,
+    check_buildable,
+    check_folder,
+    check_hyperparam_names,
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    restart_count,
+    seed_int,
+    split_run_settings,
+)
 from caid_algo.experiment.record import result_path, source_commit
 from caid_algo.experiment.spec import ALGOS, RunSpec, env_id_of
 
@@ -130,15 +145,18 @@ def run_sweep(
     tune = import_tune()
     import ray
 
+    cpus_per_trial = check_real("cpus_per_trial", cpus_per_trial, low=0, low_open=True)
+    if gpus_per_trial is not None:
+        gpus_per_trial = check_real("gpus_per_trial", gpus_per_trial, low=0)
+    max_failures = check_int("max_failures", max_failures, low=-1)  # Tune's -1: restart without limit
+    max_concurrent = check_int("max_concurrent", max_concurrent, low=0)
+    check_unique_names(specs)
     todo = [s for s in specs if not result_path(results, s.name).exists()]
-    names = [s.name for s in todo]
-    if len(set(names)) != len(names):
-        raise ValueError(f"two runs share a name: {sorted(n for n in names if names.count(n) > 1)}")
     print(f"{len(specs) - len(todo)} of {len(specs)} runs have a result file in {results} and are skipped", flush=True)
     if not todo:
         return []
     if not ray.is_initialized():
-        ray.init(address=address or os.environ.get("RAY_ADDRESS"), num_cpus=num_cpus, include_dashboard=False)
+        connect(address, num_cpus)
     gpus = _gpus_per_trial(cpus_per_trial) if gpus_per_trial is None else gpus_per_trial
     from caid_algo.experiment.tune_trial import record_writer, trial
 
@@ -160,11 +178,50 @@ def run_sweep(
         ),
     )
     grid_result = tuner.fit()
-    errors = [r.error for r in grid_result if r.error is not None]
+    failed = {_run_of(r.config): r.error for r in grid_result if r.error is not None}
     print(f"{len(writer.written)} result files written to {results}; Tune's experiment: {Path(storage, name)}")
-    if errors:
-        print(f"{len(errors)} trials failed; the first: {errors[0]!r}", file=sys.stderr)
+    if failed:
+        first, error = next(iter(failed.items()))
+        print(f"{len(failed)} trial(s) failed after their restarts: {sorted(failed)}; {first}: {error!r}",
+              file=sys.stderr)  # fmt: skip
     return [json.loads(p.read_text()) for p in writer.written]
+
+
+def check_unique_names(specs: Sequence[RunSpec]) -> None:
+    """:raises ValueError: where two runs share a name (they would share their result file and checkpoints)."""
+    names = [s.name for s in specs]
+    if len(set(names)) != len(names):
+        shared = sorted({n for n in names if names.count(n) > 1})
+        raise ValueError(f"two runs share a name: {shared} (an algorithm, env or seed given twice?)")
+
+
+def connect(address: str | None = None, num_cpus: int | None = None) -> None:
+    """``ray.init``: the cluster at ``address`` (default ``RAY_ADDRESS``), else a Ray started on this machine.
+
+    An address is tried first with a plain TCP connection (5 s), so that a wrong one fails at once
+    with what was tried, not after Ray's own retries with a message about something else.
+
+    :raises ConnectionError: naming the address, where no cluster answers there or Ray refuses to start.
+    """
+    import ray
+
+    target = address or os.environ.get("RAY_ADDRESS")
+    where = "a local Ray" if not target else f"the Ray cluster at {target!r}"
+    if target and target not in ("auto", "local"):
+        host, sep, port = target.removeprefix("ray://").rpartition(":")
+        if not sep or not host or not port.isdigit():
+            raise ConnectionError(f"{target!r} is not a Ray address: expected host:port, ray://host:port or auto")
+        try:
+            socket.create_connection((host, int(port)), timeout=5).close()
+        except OSError as err:
+            raise ConnectionError(
+                f"no Ray cluster answers at {target!r} ({type(err).__name__}: {err}); start one there with "
+                "`ray start --head`, or leave --address and RAY_ADDRESS unset to run Ray on this machine"
+            ) from None
+    try:
+        ray.init(address=target, num_cpus=num_cpus, include_dashboard=False)
+    except (ConnectionError, RuntimeError, ValueError, TimeoutError) as err:  # Ray's own, in Ray's words
+        raise ConnectionError(f"cannot start or reach {where}: {type(err).__name__}: {err}") from None
 
 
 def _run_of(config: dict[str, Any]) -> str:
@@ -175,9 +232,9 @@ def _run_of(config: dict[str, Any]) -> str:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m caid_algo.sweep", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    p.add_argument("--algos", nargs="+", required=True, choices=ALGOS)
+    p.add_argument("--algos", nargs="+", required=True, type=algo_name, choices=ALGOS, help="any case: qmix")
     p.add_argument("--envs", nargs="+", required=True, help="Gymnasium ids or cmarl task names")
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--seeds", nargs="+", type=seed_int, default=[0, 1, 2])
     p.add_argument("-n", "--n-timesteps", type=positive_int, required=True, help="env steps per run")
     p.add_argument("--env-kwargs", nargs="+", action=StoreDict, default={}, metavar="KEY:VALUE")
     p.add_argument("--env-grid", nargs="+", action=StoreDict, default={}, metavar="KEY:[V1,V2]",
@@ -194,49 +251,80 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", type=Path, default=None, help="result files (default <log-folder>/results)")
     p.add_argument("--name", default="sweep", help="Tune's experiment name")
     p.add_argument("--group", default="sweep", help="report group recorded with each result")
-    p.add_argument("--cpus-per-trial", type=float, default=1.0)
-    p.add_argument("--gpus-per-trial", type=float, default=None)
-    p.add_argument("--max-failures", type=int, default=3, help="restarts of a trial, each from its last checkpoint")
-    p.add_argument("--max-concurrent", type=int, default=0, help="trials at a time (0: as resources allow)")
+    p.add_argument("--cpus-per-trial", type=positive_float, default=1.0, help="CPUs each trial reserves (> 0)")
+    p.add_argument("--gpus-per-trial", type=nonnegative_float, default=None, help="GPUs each trial reserves (>= 0)")
+    p.add_argument("--max-failures", type=restart_count, default=3,
+                   help="restarts of a trial, each from its last checkpoint (-1: without limit)")
+    p.add_argument("--max-concurrent", type=nonnegative_int, default=0, help="trials at a time (0: as resources allow)")
     p.add_argument("--address", default=None, help="a Ray cluster's address (default RAY_ADDRESS, else local)")
     p.add_argument("--num-cpus", type=positive_int, default=None, help="CPUs of a local Ray (default all)")
     return p
 
 
 def specs_from_args(args: argparse.Namespace) -> list[RunSpec]:
-    """The runs the arguments describe; :raises ValueError: naming the option at fault."""
+    """The runs the arguments describe, each built once (env and model) to check it before Ray starts.
+
+    :raises ValueError: naming the option at fault (and the run, where one run's settings fail).
+    """
     run, fixed = split_run_settings(args.hyperparams)
     if set(run) - {"n_envs"}:
         raise ValueError(f"--hyperparams: {sorted(set(run) - {'n_envs'})} are options here (-n, --env-kwargs)")
+    if "context_distribution" in {**args.env_kwargs, **args.env_grid}:
+        raise ValueError('--env-kwargs/--env-grid: context_distribution is set by the run ("train" to train, '
+                         "both to evaluate)")  # fmt: skip
     for algo in args.algos:
         check_hyperparam_names(algo, fixed)
         check_hyperparam_names(algo, args.grid, "--grid")
     try:
-        return grid(args.algos, args.envs, args.seeds, args.n_timesteps, env_kwargs=args.env_kwargs,
-                    env_grid=args.env_grid, hyperparams=fixed, hyperparam_grid=args.grid,
-                    n_envs=run.get("n_envs", 8), eval_every=args.eval_freq, eval_episodes=args.eval_episodes,
-                    final_episodes=args.final_episodes, checkpoint_every=args.save_freq, group=args.group)  # fmt: skip
+        specs = grid(args.algos, args.envs, args.seeds, args.n_timesteps, env_kwargs=args.env_kwargs,
+                     env_grid=args.env_grid, hyperparams=fixed, hyperparam_grid=args.grid,
+                     n_envs=run.get("n_envs", 8), eval_every=args.eval_freq, eval_episodes=args.eval_episodes,
+                     final_episodes=args.final_episodes, checkpoint_every=args.save_freq, group=args.group)  # fmt: skip
     except (TypeError, ValueError) as err:
         option = {"seed": "--seeds", "n_envs": "--hyperparams n_envs", "grid": "--grid/--env-grid"}
         key = str(err).split(" ", 1)[0]
         raise ValueError(f"{option.get(key, key)}: {err}") from None
+    check_unique_names(specs)
+    built: set[str] = set()
+    for spec in specs:  # one build per setting: the seeds of a setting differ in nothing that a build checks
+        setting = json.dumps([spec.algo, spec.env_id, spec.env_kwargs, spec.algo_kwargs], sort_keys=True, default=repr)
+        if setting in built:
+            continue
+        built.add(setting)
+        try:
+            check_buildable(spec, "--envs / --env-kwargs / --env-grid", "--hyperparams / --grid")
+        except ValueError as err:
+            raise ValueError(f"run {spec.cell}: {err}") from None
+    return specs
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    results = args.results or Path(args.log_folder) / "results"
+    try:  # every run is built and checked first: a mistake costs no Ray start and no trial
+        if "://" not in str(args.log_folder):  # a cloud URI is Tune's to check
+            check_folder("-f/--log-folder", args.log_folder)
+        check_folder("--results", results)
+        specs = specs_from_args(args)
+    except (TypeError, ValueError) as err:
+        parser.error(str(err))
     try:
         import_tune()
     except ImportError as err:
         parser.exit(2, f"{parser.prog}: error: {err}\n")
     try:
-        specs = specs_from_args(args)
-    except (TypeError, ValueError) as err:
-        parser.error(str(err))
-    results = args.results or Path(args.log_folder) / "results"
-    run_sweep(specs, results, args.log_folder, name=args.name, cpus_per_trial=args.cpus_per_trial,
-              gpus_per_trial=args.gpus_per_trial, max_failures=args.max_failures, max_concurrent=args.max_concurrent,
-              address=args.address, num_cpus=args.num_cpus)  # fmt: skip
+        run_sweep(specs, results, args.log_folder, name=args.name, cpus_per_trial=args.cpus_per_trial,
+                  gpus_per_trial=args.gpus_per_trial, max_failures=args.max_failures,
+                  max_concurrent=args.max_concurrent, address=args.address, num_cpus=args.num_cpus)  # fmt: skip
+    except ConnectionError as err:
+        option = "--address" if args.address else "RAY_ADDRESS" if os.environ.get("RAY_ADDRESS") else "Ray"
+        parser.exit(2, f"{parser.prog}: error: {option}: {err}\n")
+    failed = [s.name for s in specs if not result_path(results, s.name).exists()]
+    if failed:
+        print(f"{parser.prog}: {len(failed)} of {len(specs)} runs failed (no result file in {results}): {failed}; "
+              "their errors are in the output above and in Tune's logs", file=sys.stderr)  # fmt: skip
+        return 1
     return 0
 
 

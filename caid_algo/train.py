@@ -28,9 +28,13 @@ from typing import Any
 
 from caid_algo.experiment.cli import (
     StoreDict,
+    algo_name,
+    check_buildable,
+    check_folder,
     check_hyperparam_names,
     load_conf,
     positive_int,
+    seed_int,
     split_run_settings,
 )
 from caid_algo.experiment.spec import ALGOS, RunSpec, env_id_of
@@ -41,11 +45,11 @@ DEFAULT_TIMESTEPS = 1_000_000
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m caid_algo.train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    p.add_argument("--algo", required=True, choices=ALGOS, help="the algorithm")
+    p.add_argument("--algo", required=True, type=algo_name, choices=ALGOS, help="the algorithm (any case: qmix)")
     p.add_argument("--env", required=True, help="a Gymnasium id (cmarl_envs/Balance-v0) or a cmarl task name")
     p.add_argument("--env-kwargs", nargs="+", action=StoreDict, default={}, metavar="KEY:VALUE",
                    help="env arguments, e.g. permute_agents:False max_cycles:100")
-    p.add_argument("--seed", type=int, default=0, help="the run's seed (>= 0)")
+    p.add_argument("--seed", type=seed_int, default=0, help="the run's seed (0 to 2**32 - 1)")
     p.add_argument("-n", "--n-timesteps", type=positive_int, default=None,
                    help=f"env steps to train (default: the conf file's n_timesteps, else {DEFAULT_TIMESTEPS:,})")
     p.add_argument("--hyperparams", nargs="+", action=StoreDict, default={}, metavar="KEY:VALUE",
@@ -62,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--name", default="", help="the run's setting name (default <task>__<algo>)")
     p.add_argument("--group", default="runs", help="report group recorded with the result")
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in the run's folder")
-    p.add_argument("--device", default="auto", help="auto, cpu or cuda")
+    p.add_argument("--device", default="auto", help="auto (CUDA where present), cpu, cuda or cuda:<index>")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     p.add_argument("--verbose", type=int, default=0, choices=(0, 1), help="1 prints SB3's table")
     return p
@@ -74,11 +78,14 @@ def spec_from_args(args: argparse.Namespace) -> RunSpec:
     :raises ValueError, TypeError: naming the option at fault.
     """
     env_id = env_id_of(args.env)
-    hyperparams: dict[str, Any] = load_conf(args.conf_file, env_id) if args.conf_file else {}
-    hyperparams.update(args.hyperparams)
-    run, algo_kwargs = split_run_settings(hyperparams)
-    check_hyperparam_names(args.algo, algo_kwargs)
-    env_kwargs = {**run.get("env_kwargs", {}), **args.env_kwargs}
+    conf: dict[str, Any] = load_conf(args.conf_file, env_id) if args.conf_file else {}
+    conf_option = f"--conf-file {str(args.conf_file)!r}"
+    conf_run, conf_kwargs = split_run_settings(conf, conf_option)
+    check_hyperparam_names(args.algo, conf_kwargs, conf_option)
+    cli_run, cli_kwargs = split_run_settings(args.hyperparams)
+    check_hyperparam_names(args.algo, cli_kwargs)
+    run, algo_kwargs = {**conf_run, **cli_run}, {**conf_kwargs, **cli_kwargs}
+    env_kwargs = {**conf_run.get("env_kwargs", {}), **cli_run.get("env_kwargs", {}), **args.env_kwargs}
     if "context_distribution" in env_kwargs:
         raise ValueError('--env-kwargs: context_distribution is set by the run ("train" to train, both to evaluate)')
     budget = args.n_timesteps or run.get("n_timesteps", DEFAULT_TIMESTEPS)
@@ -88,45 +95,34 @@ def spec_from_args(args: argparse.Namespace) -> RunSpec:
                        final_episodes=args.final_episodes, checkpoint_every=args.save_freq, cell=args.name,
                        group=args.group)  # fmt: skip
     except (TypeError, ValueError) as err:
-        option = {"seed": "--seed", "budget": "-n/--n-timesteps", "n_envs": "--hyperparams n_envs", "cell": "--name"}
+        def source(key: str) -> str:  # where a run setting came from: --hyperparams overrides the conf file
+            return "--hyperparams" if key in cli_run else conf_option
+
+        budget_option = "-n/--n-timesteps" if args.n_timesteps else f"{source('n_timesteps')} n_timesteps"
+        option = {"seed": "--seed", "budget": budget_option, "n_envs": f"{source('n_envs')} n_envs", "cell": "--name"}
         name = str(err).split(" ", 1)[0]
         raise type(err)(f"{option.get(name, name)}: {err}") from None
 
 
-def check_buildable(spec: RunSpec) -> None:
-    """Build the env and the model once, so that a bad env id, env kwarg or hyperparameter value fails now.
-
-    :raises ValueError: naming the option at fault.
-    """
-    import caid_algo
-    from caid_algo.experiment.run import make_vec
-
-    try:
-        env = make_vec(spec, "train", 1)
-    except Exception as err:  # gymnasium's unknown id, the env's own checks of its kwargs
-        what = f"--env {spec.env_id!r} / --env-kwargs {spec.env_kwargs}"
-        raise ValueError(f"{what}: {type(err).__name__}: {err}") from None
-    try:
-        getattr(caid_algo, spec.algo)(env, device="cpu", **{**spec.algo_kwargs, "n_envs": 1})
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"--hyperparams: {err}") from None
-    finally:
-        env.close()
-
-
 def main(argv: list[str] | None = None) -> int:
+    from caid_algo.common.checks import check_device
     from caid_algo.experiment.checkpoints import Checkpoints
     from caid_algo.experiment.record import result_path, summary
     from caid_algo.experiment.run import FINAL_MODEL, InterruptWatch, execute
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    results = args.results or args.log_folder / "results"
     try:
+        check_device("--device", args.device)
+        check_folder("-f/--log-folder", args.log_folder)
+        check_folder("--results", results)
+        if args.tensorboard_log:
+            check_folder("-tb/--tensorboard-log", args.tensorboard_log)
         spec = spec_from_args(args)
         check_buildable(spec)
     except (TypeError, ValueError) as err:
         parser.error(str(err))
-    results = args.results or args.log_folder / "results"
     out, run_folder = result_path(results, spec.name), args.log_folder / spec.name
     if out.exists():
         print(f"{spec.name} has finished already: {out} (delete it to train again)")

@@ -219,6 +219,7 @@ def train_run(
     hooks.on_evaluation(model.num_timesteps, point)
     final_train = model.evaluate(spec.final_episodes, env=eval_env, seed=FINAL_SEED)
     final_test = model.evaluate(spec.final_episodes, env=test_env, seed=TEST_SEED)
+    ckpts.root.mkdir(parents=True, exist_ok=True)  # a run shorter than checkpoint_every has written no checkpoint
     model.save(str(ckpts.root / FINAL_MODEL))
     for env in (train_env, eval_env, test_env):
         env.close()

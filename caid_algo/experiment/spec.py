@@ -87,7 +87,7 @@ class RunSpec:
         check_choice("algo", self.algo, (*ALGOS, RANDOM))
         if not isinstance(self.env_id, str) or not self.env_id:
             raise ValueError(f"env_id must be a Gymnasium id such as 'cmarl_envs/Balance-v0', got {self.env_id!r}")
-        check_int("seed", self.seed, low=0)
+        check_int("seed", self.seed, low=0, high=2**32 - 1)  # what the models take (numpy's global seeding)
         check_int("budget", self.budget, low=0)
         check_int("n_envs", self.n_envs, low=1)
         check_int("eval_every", self.eval_every, low=1)

@@ -488,13 +488,26 @@ def _raw_damage(raw: bytes, kind: str, data) -> bytes:
     return raw[: data.draw(st.integers(0, len(raw) - 1))]
 
 
+def _inflated(content: dict[str, bytes], data) -> bytes:
+    """A small zip bomb: one member replaced by up to 8 MiB of one byte, every member deflated (issue 28)."""
+    name = data.draw(st.sampled_from(sorted(content)))
+    content[name] = bytes([data.draw(st.sampled_from([0, 0x20, 0x30]))]) * data.draw(st.integers(0, 2**23))
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        for member, raw in content.items():
+            zf.writestr(member, raw)
+    return buf.getvalue()
+
+
 def _model_file(saved, data) -> bytes:
     """A damaged or hostile model file, drawn from one of several families."""
     raw, content = saved["zip"], members(saved["zip"])
-    kind = data.draw(st.sampled_from(["bytes", "truncated", "flipped", "member", "json", "rng", "payload"]))
+    kind = data.draw(st.sampled_from(["bytes", "truncated", "flipped", "member", "json", "rng", "payload", "inflated"]))
     KINDS[f"model file: {kind}"] += 1
     if kind in ("bytes", "truncated"):
         return _raw_damage(raw, kind, data)
+    if kind == "inflated":
+        return _inflated(content, data)
     if kind == "flipped":
         i = data.draw(st.integers(0, len(raw) - 1))
         return raw[:i] + bytes([raw[i] ^ data.draw(st.integers(1, 255))]) + raw[i + 1 :]
@@ -537,10 +550,12 @@ def test_property_model_files(saved, data):
 
 def _buffer_file(saved, data) -> bytes:
     raw, content = saved["buffer"], members(saved["buffer"])
-    kind = data.draw(st.sampled_from(["bytes", "truncated", "member", "meta", "array", "payload"]))
+    kind = data.draw(st.sampled_from(["bytes", "truncated", "member", "meta", "array", "payload", "inflated"]))
     KINDS[f"buffer file: {kind}"] += 1
     if kind in ("bytes", "truncated"):
         return _raw_damage(raw, kind, data)
+    if kind == "inflated":
+        return _inflated(content, data)
     name = data.draw(st.sampled_from(sorted(content) if kind in ("member", "payload") else sorted(content)[:-1]))
     if kind == "member":
         content.pop(name) if data.draw(st.booleans()) else content.__setitem__(name, data.draw(st.binary(max_size=64)))
@@ -585,17 +600,17 @@ def test_property_buffer_files(saved, data):
 
 
 @PROPERTY
-@given(total=WILD, log_interval=WILD)
-def test_property_learn_arguments(saved, total, log_interval):
+@given(total=WILD, log_interval=WILD, callback=st.one_of(st.none(), WILD, st.lists(WILD, max_size=2)))
+def test_property_learn_arguments(saved, total, log_interval, callback):
     CASES["learn"] += 1
     model = saved["model"]
     steps, updates = model.num_timesteps, model.n_updates
     if isinstance(total, int | np.integer) and not isinstance(total, bool) and total > 12:
         total = 12  # a valid total, kept short
     try:
-        model.learn(total, log_interval=log_interval, reset_num_timesteps=False)
+        model.learn(total, callback=callback, log_interval=log_interval, reset_num_timesteps=False)
     except (TypeError, ValueError) as e:
-        assert "total_timesteps" in str(e) or "log_interval" in str(e)
+        assert "total_timesteps" in str(e) or "log_interval" in str(e) or "callback" in str(e)
         assert (model.num_timesteps, model.n_updates) == (steps, updates)
     else:
         assert model.num_timesteps >= steps + total

@@ -75,3 +75,23 @@ def test_a_killed_worker_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     # two envs: the episodes in progress were lost; the run still ends at its budget, its curve whole
     again = by_run[inexact.name]
     assert again["steps"] == 1500 and [c["steps"] for c in again["curve"]][:4] == [2, 250, 500, 750]
+
+
+def test_a_sweep_with_a_failed_trial_exits_non_zero_naming_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    from caid_algo import sweep
+
+    checked = sweep.check_buildable
+
+    def let_nope_through(spec: RunSpec, *options: str) -> None:  # as a run that fails only inside its trial
+        if spec.env_id != "nope":
+            checked(spec, *options)
+
+    monkeypatch.setattr(sweep, "check_buildable", let_nope_through)
+    code = sweep.main(["--algos", "qmix", "--envs", "balance", "nope", "--seeds", "0", "-n", "300", "--hyperparams",
+                       "n_envs:1", "batch_size:4", "buffer_size:32", "--eval-freq", "250", "--eval-episodes", "1",
+                       "--final-episodes", "1", "--max-failures", "0", "-f", str(tmp_path)])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 1, err
+    assert "1 of 2 runs failed (no result file in" in err and "['nope__qmix__s0']" in err
+    assert sorted(p.name for p in (tmp_path / "results").iterdir()) == ["balance__qmix__s0.json"]
