@@ -89,9 +89,11 @@ class TeleportError(SumoError):
 try:  # libsumo's compiled getters, without its Python wrappers
     _libsumo_lane_vehicles = libsumo._libsumo.lane_getLastStepVehicleNumber
     _libsumo_lane_halting = libsumo._libsumo.lane_getLastStepHaltingNumber
+    _libsumo_lane_speed = libsumo._libsumo.lane_getLastStepMeanSpeed
 except AttributeError:  # another libsumo layout
     _libsumo_lane_vehicles = libsumo.lane.getLastStepVehicleNumber
     _libsumo_lane_halting = libsumo.lane.getLastStepHaltingNumber
+    _libsumo_lane_speed = libsumo.lane.getLastStepMeanSpeed
 _labels = itertools.count()
 _libsumo_owner: list[Any] = [None, 0]  # [the live LibsumoSimulation or None, its process id]
 
@@ -128,6 +130,7 @@ class Simulation:
         self.api: Any = None
         self.started = False
         self._watched: set[str] = set()  # vehicles subscribed by vehicle_waiting
+        self._departures: dict[str, float] = {}  # running vehicles' departure times (running_departures)
 
     def load(self, options: Sequence[str]) -> None:
         """(Re)start the simulation at time 0 with ``options`` (net, routes, seed, ...)."""
@@ -229,9 +232,22 @@ class Simulation:
         return {k: float(get("", f"device.tripinfo.{k}")) for k in ("count", "duration", "timeLoss")}
 
     def running_departures(self) -> NDArray[np.float64]:
-        """Departure times of the vehicles now in the network."""
+        """Departure times of the vehicles now in the network.
+
+        Each vehicle's departure is asked once and remembered (a vehicle's departure never
+        changes), so a call costs one ``getIDList`` and a query per vehicle that departed
+        since the last call, not one per vehicle in the network (hundreds of TraCI round
+        trips a step on the CityFlow cities).
+        """
         vehicle = self.api.vehicle
-        return np.array([vehicle.getDeparture(v) for v in vehicle.getIDList()], float)
+        ids = vehicle.getIDList()
+        known = self._departures
+        fresh = {v: vehicle.getDeparture(v) for v in ids if v not in known}
+        if len(known) + len(fresh) != len(ids):  # some have arrived: forget them
+            known = {v: known[v] for v in ids if v in known}
+        known.update(fresh)
+        self._departures = known
+        return np.fromiter(known.values(), float, len(known))
 
     def pending_count(self) -> int:
         """Vehicles due to depart that SUMO could not insert yet (the insertion backlog)."""
@@ -255,12 +271,16 @@ class LibsumoSimulation(Simulation):
         _libsumo_owner[:] = [self, os.getpid()]
 
     def load(self, options: Sequence[str]) -> None:
-        self._watched = set()
+        self._watched, self._departures = set(), {}
         if self.started:
             libsumo.load(list(options))
         else:
             libsumo.start([sumo_binary(), *options])
             self.started = True
+
+    def lane_mean_speeds(self) -> NDArray[np.float64]:
+        get, lanes = _libsumo_lane_speed, self.lanes
+        return np.array([get(x) for x in lanes], float)
 
     def lane_counts(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         # the compiled getters directly (the Python wrappers double the cost); on libsumo,
@@ -289,7 +309,7 @@ class TraciSimulation(Simulation):
         self.stderr: Any = None
 
     def load(self, options: Sequence[str]) -> None:
-        self._watched = set()
+        self._watched, self._departures = set(), {}
         if self.started:
             self.api.load(list(options))
         else:
@@ -314,13 +334,18 @@ class TraciSimulation(Simulation):
             self.proc = proc
             self.started = True
         for lane in self.lanes:  # subscriptions do not survive a load
-            self.api.lane.subscribe(lane, _LANE_VARS)
+            self.api.lane.subscribe(lane, (*_LANE_VARS, traci.constants.LAST_STEP_MEAN_SPEED))
 
     def lane_counts(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         results = self.api.lane.getAllSubscriptionResults()
         veh = np.array([results[x][_LANE_VARS[0]] for x in self.lanes], float)
         halt = np.array([results[x][_LANE_VARS[1]] for x in self.lanes], float)
         return veh, halt
+
+    def lane_mean_speeds(self) -> NDArray[np.float64]:
+        results = self.api.lane.getAllSubscriptionResults()  # one round trip, not one per lane
+        speed = traci.constants.LAST_STEP_MEAN_SPEED
+        return np.array([results[x][speed] for x in self.lanes], float)
 
     def close(self) -> None:
         if self.started:
