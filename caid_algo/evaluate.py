@@ -18,11 +18,7 @@ from caid_algo.experiment.cli import StoreDict, algo_name, positive_int
 from caid_algo.experiment.spec import ALGOS, env_id_of
 
 
-def main(argv: list[str] | None = None) -> int:
-    import caid_algo
-    from caid_algo.experiment.run import FINAL_SEED, TEST_SEED, make_vec
-    from caid_algo.experiment.spec import RunSpec
-
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m caid_algo.evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     p.add_argument("--algo", required=True, type=algo_name, choices=ALGOS, help="the algorithm (any case: qmix)")
@@ -32,6 +28,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=positive_int, default=100, help="greedy episodes on each context distribution")
     p.add_argument("--n-envs", type=positive_int, default=8, help="env copies evaluating in parallel")
     p.add_argument("--contexts", nargs="+", choices=("train", "test"), default=["train", "test"])
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    import caid_algo
+    from caid_algo.experiment.run import FINAL_SEED, TEST_SEED, make_vec
+    from caid_algo.experiment.spec import RunSpec
+
+    p = build_parser()
     args = p.parse_args(argv)
     if not args.model.is_file():
         p.error(f"--model {str(args.model)!r}: no such file")

@@ -1,7 +1,7 @@
 """``python -m caid_algo.sweep``: algorithms x envs x env kwargs x seeds x hyperparameters on Ray Tune.
 
     python -m caid_algo.sweep --algos QMIX CAID --envs balance passage --seeds 0 1 2 -n 1000000
-    python -m caid_algo.sweep --algos QMIX --envs balance --seeds 0 1 --grid learning_rate:[0.001,0.0005] \\
+    python -m caid_algo.sweep --algos QMIX --envs balance --seeds 0 1 -n 1000000 --grid learning_rate:[0.001,0.0005] \\
         --env-grid permute_agents:[True,False] --hyperparams n_envs:1
     RAY_ADDRESS=ray://head:10001 python -m caid_algo.sweep ...     # or --address: an existing cluster
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import socket
 import subprocess
 import sys
@@ -222,3 +223,50 @@ def test_more_sweep_usage_errors(args: list[str], named: str, tmp_path: Path, mo
         main([*SWEEP_BASE, *args])
     assert exit_info.value.code == 2 and named in capsys.readouterr().err
     assert not (tmp_path / "sweeps").exists() and not ray.is_initialized()
+
+
+# ---------------------------------------------------------------------- the documented commands, as written
+def documented_commands() -> list[tuple[str, str, list[str]]]:
+    """``(where, module, argv)`` of every complete ``python -m caid_algo.<cli>`` line in the README, the docs and
+    the ``--help`` texts (continuation lines joined, comments and ``VAR=value`` prefixes dropped, ``...`` skipped)."""
+    import caid_algo.evaluate
+    import caid_algo.sweep
+    import caid_algo.train
+
+    sources = {"README.md": (ROOT / "README.md").read_text(), "docs/cluster.md": (ROOT / "docs/cluster.md").read_text()}
+    sources.update({f"--help of {m.__name__}": m.__doc__ or "" for m in (caid_algo.train, caid_algo.sweep,
+                                                                           caid_algo.evaluate)})  # fmt: skip
+    out = []
+    for where, text in sources.items():
+        lines = iter(text.splitlines())
+        for line in lines:
+            while line.rstrip().endswith("\\"):
+                line = line.rstrip()[:-1] + " " + next(lines).strip()
+            line = line.split("#", 1)[0].strip()
+            words = shlex.split(line) if "python -m caid_algo." in line and "`" not in line else []
+            while words and "=" in words[0]:
+                words.pop(0)  # RAY_ADDRESS=...
+            if words[:2] == ["python", "-m"] and "..." not in words and "--help" not in words:
+                out.append((where, words[2].split(".", 1)[1], words[3:]))
+    return out
+
+
+def test_the_documented_commands_parse_and_build(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import caid_algo.evaluate
+    import caid_algo.sweep
+    import caid_algo.train
+
+    commands = documented_commands()
+    assert {m for _, m, _ in commands} == {"train", "sweep", "evaluate"} and len(commands) >= 8
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "hyperparams").mkdir()
+    (tmp_path / "hyperparams" / "qmix.yml").write_text("cmarl_envs/Balance-v0:\n  n_timesteps: !!float 2e5\n"
+                                                      "  learning_rate: 0.0005\n  n_envs: 4\n")  # fmt: skip
+    for where, module, argv in commands:
+        if module == "train":
+            spec = caid_algo.train.spec_from_args(caid_algo.train.build_parser().parse_args(argv))
+            check_buildable(spec)
+        elif module == "sweep":
+            assert caid_algo.sweep.specs_from_args(caid_algo.sweep.build_parser().parse_args(argv)), where
+        else:
+            caid_algo.evaluate.build_parser().parse_args(argv)
