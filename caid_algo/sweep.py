@@ -212,7 +212,7 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> None:
         if not sep or not host or not port.isdigit():
             raise ConnectionError(f"{target!r} is not a Ray address: expected host:port, ray://host:port or auto")
         try:
-            socket.create_connection((host, int(port)), timeout=5).close()
+            socket.create_connection((host.strip("[]"), int(port)), timeout=5).close()  # [::1]:6379 too
         except OSError as err:
             raise ConnectionError(
                 f"no Ray cluster answers at {target!r} ({type(err).__name__}: {err}); start one there with "

@@ -242,7 +242,8 @@ def check_buildable(spec: RunSpec, env_option: str = "--env / --env-kwargs",
         what = f"{env_option} ({spec.env_id!r}, {spec.env_kwargs})"
         raise ValueError(f"{what}: {type(err).__name__}: {err}") from None
     try:
-        getattr(caid_algo, spec.algo)(env, seed=spec.seed, device="cpu", **{**spec.algo_kwargs, "n_envs": 1})
+        # no seed: a seeded model would reseed the global generators before the run builds its envs (RunSpec checks it)
+        getattr(caid_algo, spec.algo)(env, device="cpu", **{**spec.algo_kwargs, "n_envs": 1})
     except (TypeError, ValueError) as err:
         raise ValueError(f"{hp_option}: {err}") from None
     finally:
