@@ -342,7 +342,7 @@ def report(results: Path, docs: Path, planned: int = 3) -> None:
         "",
     ]
     borrow_random(groups)
-    order = ("physics", "skirmish", "baselines", "pilot", "diagnostics")
+    order = ("physics", "skirmish", "table1", "baselines", "pilot", "table1_pilot", "diagnostics")
     for group in sorted(groups, key=lambda g: order.index(g) if g in order else len(order)):
         tasks = groups[group]
         fig, axes = plt.subplots(2, len(tasks), figsize=(5.5 * len(tasks), 7), squeeze=False)
@@ -362,6 +362,12 @@ def report(results: Path, docs: Path, planned: int = 3) -> None:
     everything = {t: c for g, ts in groups.items() if g in ("physics", "skirmish") for t, c in ts.items()}
     lines += ["## Across tasks: CAID against QMIX", "", *aggregate_table(everything, planned), ""]
     lines += ["## Skirmish calibration against SMACv2", "", *calibration_table(everything), ""]
+    if "table1" in groups:
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        from study_table1 import section
+
+        validation = ROOT / "benchmarks" / "results" / "cityflow_validation.json"
+        lines += section(runs, validation, planned, mean_ci, interval_estimates)
     lines += tsne_section(docs)
     if NOTES.exists():
         lines += [NOTES.read_text()]

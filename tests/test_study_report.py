@@ -107,3 +107,37 @@ def test_the_intervals_are_the_same_on_every_rebuild(report):
     report.np.random.seed(123)  # whatever state the global generator is left in
     assert report.aggregate_table(by_task, 3) == first
     assert report.mean_ci([1.0, 2.0, 7.0]) == report.mean_ci([1.0, 2.0, 7.0])
+
+
+@pytest.fixture(scope="module")
+def table1():
+    spec = importlib.util.spec_from_file_location("study_table1", ROOT / "benchmarks" / "study_table1.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)  # type: ignore[union-attr]
+    return module
+
+
+def city_run(city: str, label: str, seed: int, queue: float) -> dict:
+    final = {"return_mean": -queue, "network_queue_mean": queue, "speed_delay_mean": 0.5,
+             "travel_time_with_unfinished_mean": 300.0 + queue}  # fmt: skip
+    return {"group": "table1", "task": city, "label": label, "seed": seed, "metric": "network_queue_mean",
+            "final_train": final, "final_test": dict(final)}  # fmt: skip
+
+
+def test_table1_rows_paper_beside_ours_and_controllers(report, table1):
+    runs = [city_run("jinan_3x4", "CAID", s, 100.0 + s) for s in range(3)]
+    runs += [city_run("jinan_3x4", "QMIX", s, 200.0 + s) for s in range(2)]
+    validation = {"jinan_3x4": {"fixed-time": {"network_queue": 400.0, "speed_delay": 0.6,
+                                               "travel_time_with_unfinished": 460.0}}}  # fmt: skip
+    lines = table1.table(runs, validation, "final_train", report.mean_ci)
+    caid = next(line for line in lines if line.startswith("| CAID (ours) |"))
+    assert "| 3/0/0 |" in caid and "101.0 [" in caid  # Jinan's three seeds, none elsewhere yet
+    assert next(line for line in lines if line.startswith("| CAID (paper) |")).split(" | ")[2] == "463.39"
+    assert "| 400.0 | 0.600 | 460.0 |" in next(line for line in lines if line.startswith("| fixed-time (ours"))
+    # QMIX has 2 seeds: no city enters the across-city table at 3
+    assert table1.aggregate(runs, validation, 3, report.interval_estimates)[0].startswith("No city has 3 seeds")
+    runs += [city_run("jinan_3x4", "QMIX", 2, 202.0)]
+    usable, s = table1.queue_scores(runs, validation, "final_train", 3)
+    assert usable == ["jinan_3x4"] and s["CAID"][:, 0] == pytest.approx([0.75, 0.7475, 0.745])
+    rows = table1.aggregate(runs, validation, 3, report.interval_estimates)
+    assert rows[2].startswith("| train | Jinan | 3 |") and rows[2].endswith("| 1.00 [1.00, 1.00] |")

@@ -72,8 +72,9 @@ CityFlow's average travel time, our ``travel_time_with_unfinished``.
 
 ## Arguments
 ``city`` (``"jinan_3x4"``, ``"hangzhou_4x4"``, ``"newyork_16x1"``; set by the task name) or
-``roadnet_file=`` with ``flow_file=`` (``traffic_cityflow`` with neither is Jinan); ``switch=False``; and every argument of
-:class:`~cmarl_envs.traffic.grid.TrafficGridTask` but the grid's and ``route_file``
+``roadnet_file=`` with ``flow_file=`` (``traffic_cityflow`` with neither is Jinan);
+``switch=False``; and every argument of :class:`~cmarl_envs.traffic.grid.TrafficGridTask` but
+the grid's and ``route_file``
 (``delta_time=5``, ``yellow_time=5``, ``min_green=5`` here).
 
 ## Version History
