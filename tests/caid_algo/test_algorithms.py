@@ -82,7 +82,7 @@ def test_helpful_errors():
         QMIX(CoordinationGame(), n_envs=4)
     with pytest.raises(ValueError, match="Dict\\(obs, state, action_mask\\)"):
         QMIX(gym.vector.SyncVectorEnv([lambda: gym.make("CartPole-v1")]))
-    with pytest.raises(ValueError, match="valid: \\['qmix', 'qplex', 'vdn'\\]"):
+    with pytest.raises(ValueError, match="mixer must be one of \\['qmix', 'qplex', 'vdn'\\], got 'qtran'"):
         CAID(lambda: CoordinationGame(), mixer="qtran")
     with pytest.raises(ValueError, match="td_lambda must be in"):
         QMIX(lambda: CoordinationGame(), td_lambda=1.5)
