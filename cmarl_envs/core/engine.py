@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from cmarl_envs.core.checks import check_bool, check_optional_int, check_optional_mapping, check_seed, is_integer, shown
 from cmarl_envs.core.context import ContextSampler, Selector
+from cmarl_envs.core.memory import ENGINE_BYTES_PER_ENV, array_bytes_per_env, check_fits
 from cmarl_envs.core.task import BatchedTask
 
 #: keys of ``env.context`` that are not features: the permutation, and the schedule derived from the features.
@@ -73,6 +74,12 @@ class ContextualBatch:
         self.masked_actions = masked_actions
         self.task = task
         B, n = task.num_envs, task.n_agents
+        # Before the per-env samplers and generators (about 2.5 kB each) and the step's arrays.
+        shown_at_most = task.obs_dim + sum(f.obs_size for f in task.features)
+        self.bytes_per_env = ENGINE_BYTES_PER_ENV + array_bytes_per_env(
+            n, shown_at_most, task.state_dim, task.n_actions
+        )
+        check_fits(B, max(self.bytes_per_env, task.bytes_per_env), f"{n} agents of {task.obs_dim} observations")
         self.num_envs, self.n_agents, self.n_actions = B, n, task.n_actions
         self.agent_names = [f"agent_{i}" for i in range(n)]
         self.features = {f.name: f for f in task.features}

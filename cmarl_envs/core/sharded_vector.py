@@ -56,6 +56,7 @@ from numpy.typing import NDArray
 
 from cmarl_envs.core.checks import check_int, check_options, check_seed, is_integer, shown
 from cmarl_envs.core.engine import EPISODE_KEY, ContextualBatch
+from cmarl_envs.core.memory import check_fits
 from cmarl_envs.core.task import BatchedTask
 from cmarl_envs.core.vector import VECTOR_RESET_OPTIONS, BatchedJointVectorEnv, reset_mask
 
@@ -321,6 +322,14 @@ class ShardedVectorEnv(VectorEnv):
         # before any worker starts, gives the spaces, and checks pinned contexts at reset.
         self._probe = BatchedJointVectorEnv(task_class, num_envs=1, render_mode=render_mode, **kwargs)
         probe = self._probe
+        # All B envs, over all workers, on this machine (the one-env probe checked only itself),
+        # before the batched spaces and the shared block, which are of B's size.
+        per_env = max(probe.engine.bytes_per_env, probe.task.bytes_per_env)
+        try:
+            check_fits(num_envs, per_env, f"{probe.task.n_agents} agents of {probe.task.obs_dim} observations")
+        except ValueError:
+            probe.close()
+            raise
         self.num_envs, self.num_workers, self.render_mode = num_envs, num_workers, render_mode
         self.single_observation_space = probe.single_observation_space
         self.single_action_space = probe.single_action_space

@@ -44,6 +44,9 @@ class BatchedTask(ABC):
     features: tuple[ContextFeature, ...]
     #: ``None`` for discrete actions, else the shape of one agent's continuous action.
     continuous_shape: tuple[int, ...] | None = None
+    #: the task's estimate of one env's memory in bytes, set by tasks that check their sizes
+    #: against the machine's memory before they build (:func:`cmarl_envs.core.memory.check_fits`).
+    bytes_per_env: float = 0.0
 
     def __init__(self, num_envs: int) -> None:
         self.num_envs = check_int("num_envs", num_envs, low=1)

@@ -9,16 +9,21 @@ is the unit action times the task's force multiplier (VMAS's ``u_range * u_multi
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 from numpy.typing import NDArray
 
 from cmarl_envs.core.checks import check_bool, check_int
 from cmarl_envs.core.context import ContextFeature
+from cmarl_envs.core.memory import check_fits
 from cmarl_envs.core.task import BatchedTask
 
 _DISCRETE_9 = np.array([[x, y] for x in (0.0, -1.0, 1.0) for y in (0.0, -1.0, 1.0)])
 _DISCRETE_5 = np.array([[0.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
 ACTION_TABLES = {9: _DISCRETE_9, 5: _DISCRETE_5}
+#: bytes per agent of an env's arrays, and per pair of colliding bodies in chipmunk's index.
+AGENT_BYTES, PAIR_BYTES = 1_500, 50
 
 
 class PhysicsTask(BatchedTask):
@@ -31,9 +36,15 @@ class PhysicsTask(BatchedTask):
 
     #: VMAS's ``u_range * u_multiplier``: the largest force per axis, in newtons.
     force_multiplier: float = 1.0
+    #: bytes of one env at the default sizes: its pymunk space (chipmunk's pools) and arrays,
+    #: measured over 2,000 envs after a step and rounded down (:mod:`cmarl_envs.core.memory`).
+    world_bytes: ClassVar[float] = 150_000
 
     def __init__(self, num_envs: int, continuous_actions: bool = False, n_discrete_actions: int = 9) -> None:
         super().__init__(num_envs)
+        # Before any space is built: pymunk dies with SIGSEGV where memory runs out.
+        self.bytes_per_env = self.memory_per_env()
+        check_fits(self.num_envs, self.bytes_per_env, self.size_arguments())
         continuous_actions = check_bool("continuous_actions", continuous_actions)
         if check_int("n_discrete_actions", n_discrete_actions) not in ACTION_TABLES:
             raise ValueError(f"n_discrete_actions={n_discrete_actions}: expected 9 (VMAS) or 5 (MPE-style)")
@@ -45,6 +56,24 @@ class PhysicsTask(BatchedTask):
         self.force_scale = np.ones((num_envs, self.n_agents))
         #: the last step's team reward ``[B]``, written by the task's ``step``.
         self._reward = np.zeros(num_envs)
+
+    def colliding_bodies(self) -> int:
+        """How many bodies of one world collide with each other (the agents and two others by default)."""
+        return self.n_agents + 2
+
+    def memory_per_env(self) -> float:
+        """An estimate of one env's bytes, from the sizes set before ``PhysicsTask.__init__``.
+
+        Chipmunk's spatial index keeps a record for every pair of overlapping shapes, and the
+        bodies of a world all start at the origin until the first reset places them, so a world
+        takes memory in the square of its colliding bodies (about 50 bytes a pair, measured up
+        to 4,000 agents), besides about 1.5 kB per agent for the arrays.
+        """
+        return self.world_bytes + AGENT_BYTES * self.n_agents + PAIR_BYTES * self.colliding_bodies() ** 2
+
+    def size_arguments(self) -> str:
+        """The size arguments, as a refusal of the size names them."""
+        return f"n_agents={self.n_agents}"
 
     def team_reward(self) -> NDArray[np.float64]:
         return self._reward

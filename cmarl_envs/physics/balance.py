@@ -114,6 +114,7 @@ class BalanceTask(PhysicsTask):
     name = "balance"
     default_max_cycles = 100
     force_multiplier = 0.7
+    world_bytes = 270_000
 
     def __init__(
         self, num_envs: int, n_agents: int = 4, continuous_actions: bool = False, n_discrete_actions: int = 9

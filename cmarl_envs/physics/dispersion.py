@@ -79,6 +79,7 @@ from numpy.typing import NDArray
 from cmarl_envs.core.base import CMARLParallelEnv
 from cmarl_envs.core.checks import check_int, check_optional_int, check_real
 from cmarl_envs.core.context import ContextFeature
+from cmarl_envs.core.memory import array_bytes_per_env
 from cmarl_envs.physics._pymunk import PhysicsBatch, circle
 from cmarl_envs.physics._task import PhysicsTask, drag_feature, force_scale_feature
 
@@ -107,6 +108,7 @@ class DispersionTask(PhysicsTask):
     name = "dispersion"
     default_max_cycles = 100
     force_multiplier = 1.0
+    world_bytes = 50_000
 
     def __init__(
         self,
@@ -138,6 +140,17 @@ class DispersionTask(PhysicsTask):
         self.food = np.zeros((num_envs, n_food, 2))
         self.eaten = np.zeros((num_envs, n_food), bool)
         self._individual = np.zeros((num_envs, n_agents))
+
+    def colliding_bodies(self) -> int:
+        return 0  # the agents pass through each other
+
+    def memory_per_env(self) -> float:
+        obs_dim = 4 + 3 * self.n_food  # every agent sees every food
+        food = array_bytes_per_env(self.n_agents, obs_dim, obs_dim * self.n_agents, 9)
+        return super().memory_per_env() + food + 40 * self.n_food
+
+    def size_arguments(self) -> str:
+        return f"n_agents={self.n_agents}, n_food={self.n_food}"
 
     def _build_world(self, space: pymunk.Space) -> list[pymunk.Body]:
         return [circle(space, 1.0, AGENT_RADIUS, collide=False) for _ in range(self.n_agents)]

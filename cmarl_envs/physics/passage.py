@@ -210,6 +210,7 @@ class PassageTask(PhysicsTask):
     name = "passage"
     default_max_cycles = 500
     force_multiplier = 0.7
+    world_bytes = 230_000
 
     def __init__(
         self, num_envs: int, n_passages: int = 1, continuous_actions: bool = False, n_discrete_actions: int = 9

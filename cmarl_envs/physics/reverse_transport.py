@@ -133,6 +133,7 @@ class ReverseTransportTask(PhysicsTask):
     name = "reverse_transport"
     default_max_cycles = 100
     force_multiplier = 0.5
+    world_bytes = 240_000
 
     def __init__(
         self, num_envs: int, n_agents: int = 4, continuous_actions: bool = False, n_discrete_actions: int = 9

@@ -130,6 +130,7 @@ class WheelTask(PhysicsTask):
     name = "wheel"
     default_max_cycles = 100
     force_multiplier = 0.6
+    world_bytes = 150_000
 
     def __init__(
         self, num_envs: int, n_agents: int = 4, continuous_actions: bool = False, n_discrete_actions: int = 9

@@ -103,6 +103,7 @@ from numpy.typing import NDArray
 from cmarl_envs.core.base import CMARLParallelEnv
 from cmarl_envs.core.checks import check_bool, check_choice, check_optional_int, is_real, shown
 from cmarl_envs.core.context import ContextFeature
+from cmarl_envs.core.memory import array_bytes_per_env, check_fits
 from cmarl_envs.core.task import BatchedTask
 from cmarl_envs.skirmish import _kernel, ai, scenarios, sim
 from cmarl_envs.skirmish.scenarios import LAYOUT_SEED_MAX, LAYOUT_SEED_TRAIN, SCENARIOS, Scenario
@@ -113,6 +114,9 @@ KILL_BONUS = 10.0
 WIN_BONUS = 200.0
 RETURN_SCALE = 20.0
 N_MOVES = 6  # no-op, stop, N, S, E, W
+#: bytes of one battle besides its observations, state and masks, and per pair of units (the
+#: kernel's distances), from batches of 5v5 to 400v400, rounded down (:mod:`cmarl_envs.core.memory`).
+BATTLE_BYTES, PAIR_BYTES = 8_000, 8
 
 
 def context_features(sc: Scenario) -> tuple[ContextFeature, ...]:
@@ -188,6 +192,10 @@ class SkirmishTask(BatchedTask):
         self.obs_dim = 4 + (m + n - 1) * f + (3 + self.shields + 3)
         self.state_dim = n * (4 + self.shields + 3) + m * (3 + self.shields + 3) + n * self.n_actions
         self.features = context_features(sc)
+        # Before the arrays: numpy's bare MemoryError would not say which size is too big.
+        arrays = array_bytes_per_env(n, self.obs_dim, self.state_dim, self.n_actions)
+        self.bytes_per_env = arrays + BATTLE_BYTES + PAIR_BYTES * (n + m) ** 2
+        check_fits(num_envs, self.bytes_per_env, f"n_allies={n}, n_enemies={m}")
         self.battle = Battle.empty(num_envs, n, m)
         self.goal = np.zeros((num_envs, 2))
         self.max_reward = np.ones(num_envs)

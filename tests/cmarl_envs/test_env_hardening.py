@@ -22,11 +22,12 @@ import traceback
 from collections import Counter
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import cmarl_envs
@@ -130,6 +131,8 @@ ARGUMENTS = [
 ]
 #: numbers of things, which are allocated as arrays
 SIZES = ("n_agents", "n_food", "n_allies", "n_enemies")
+#: the memory check sees a machine with 4 GB free, whatever this one has (issue 28)
+MACHINE_OF_4_GB = mock.patch("cmarl_envs.core.memory.available_bytes", lambda: 4 * 10**9)
 #: where an accepted value must show up unchanged
 STORED = {"n_agents": "n_agents", "n_allies": "n_agents", "max_cycles": "max_cycles"}
 
@@ -138,16 +141,16 @@ STORED = {"n_agents": "n_agents", "n_allies": "n_agents", "max_cycles": "max_cyc
 @given(which=st.sampled_from(ARGUMENTS), value=JUNK)
 def test_constructor_arguments_are_checked_never_coerced(which, value):
     name, arg, kind = which
-    # sizes are not capped: 2**31 agents is the caller's memory (an OOM, not a check), so not tried
-    assume(not (arg in SIZES and is_integer(value) and value > 64))
     CASES["constructor"] += 1
     built = []
-    error = refused(lambda: built.append(cmarl_envs.make(name, **{arg: value})), "constructor")
+    with MACHINE_OF_4_GB:  # issue 28: sizes are checked against the memory (2**31 agents: refused)
+        error = refused(lambda: built.append(cmarl_envs.make(name, **{arg: value})), "constructor")
     if error is not None:
         return
     env = built[0]
     if kind == "int":
         assert value is None or is_integer(value), f"{arg}={value!r} accepted"
+        assert arg not in SIZES or value is None or value < 2**20, f"{arg}={value!r} accepted on 4 GB"
         if arg in STORED and value is not None:
             assert getattr(env, STORED[arg]) == value
             assert type(getattr(env, STORED[arg])) is int
@@ -163,6 +166,30 @@ def test_constructor_arguments_are_checked_never_coerced(which, value):
         assert value is None or isinstance(value, list), f"{arg}={value!r} accepted"
     env.reset(seed=0)
     env.close()
+
+
+@PROPERTY
+@given(
+    name=st.sampled_from(["balance", "dispersion", "protoss_5_vs_5"]),
+    num_envs=st.one_of(st.integers(1, 3), st.sampled_from([10**6, 10**7, 2**31, 2**63])),
+    size=st.one_of(st.none(), st.integers(2, 6), st.sampled_from([10**4, 10**5, 2**31, 2**63])),
+)
+def test_sizes_are_checked_against_the_memory(name, num_envs, size):
+    """Issue 28: a size the machine cannot hold is our ValueError with the figure, never SIGSEGV
+    in pymunk or numpy's bare MemoryError; what fits is built."""
+    CASES["sizes"] += 1
+    arg = "n_allies" if name.startswith("protoss") else "n_agents"
+    kwargs = {} if size is None else {arg: size}
+    built = []
+    with MACHINE_OF_4_GB:
+        error = refused(
+            lambda: built.append(cmarl_envs.core.registry.make_vector(name, num_envs=num_envs, **kwargs)), "sizes"
+        )
+    if error is not None:
+        assert "needs about" in str(error) and "4.0 GB available" in str(error), str(error)
+        return
+    assert num_envs <= 3 and (size is None or size <= 6), f"num_envs={num_envs}, {arg}={size} built on 4 GB"
+    built[0].close()
 
 
 def test_the_issue_cases_of_constructors():
@@ -490,5 +517,5 @@ def test_zz_case_count():
     total = sum(CASES.values())
     print(f"\nhypothesis cases generated: {total} {dict(sorted(CASES.items()))}")
     print(f"outcomes: {dict(sorted(OUTCOMES.items()))}")
-    if len(CASES) == 9:  # the whole file ran
+    if len(CASES) == 10:  # the whole file ran
         assert total >= 400
