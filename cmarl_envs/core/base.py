@@ -19,6 +19,7 @@ from cmarl_envs.core.checks import check_bool, check_options, is_integer, shown
 from cmarl_envs.core.context import ContextFeature, Selector, context_space
 from cmarl_envs.core.engine import EPISODE_PREFIX, ContextualBatch
 from cmarl_envs.core.task import BatchedTask
+from cmarl_envs.core.window import Window, open_window, render_modes
 
 #: the keys ``reset(options=...)`` of a parallel env takes.
 RESET_OPTIONS = ("context",)
@@ -57,7 +58,10 @@ class CMARLParallelEnv(ParallelEnv):
         where the task has one), ``infos[agent]["masked_action_replaced"]`` is 1 for that step
         and the episode statistic ``masked_actions_replaced`` counts them. Tasks without masks
         (physics) accept either.
-    :param render_mode: ``None`` or ``"rgb_array"``.
+    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"`` (every ``reset`` and
+        ``step`` draws the frame in a window, through pygame or matplotlib, and ``render()``
+        returns ``None``; where the process has no display, ``reset`` raises ``RuntimeError``
+        and ``metadata["render_modes"]`` leaves ``"human"`` out; :mod:`cmarl_envs.core.window`).
     :param render_context: frames get a caption strip below them with the episode's context
         values (what changed between episodes); default ``False``.
     :param task_kwargs: the task's own arguments.
@@ -82,8 +86,8 @@ class CMARLParallelEnv(ParallelEnv):
         render_context: bool = False,
         **task_kwargs: Any,
     ) -> None:
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode={render_mode!r}: expected None or 'rgb_array'")
+        if render_mode not in (None, "rgb_array", "human"):
+            raise ValueError(f"render_mode={shown(render_mode)}: expected None, 'rgb_array' or 'human'")
         if not isinstance(render_context, (bool, np.bool_)):
             raise ValueError(f"render_context={render_context!r}: expected True or False")
         action_mask_in_obs = check_bool("action_mask_in_obs", action_mask_in_obs)
@@ -103,6 +107,9 @@ class CMARLParallelEnv(ParallelEnv):
         )
         self.task = task
         self.render_mode = render_mode
+        # "human" where this process can open a window (PettingZoo's render_test reads it here)
+        self.metadata = {**self.metadata, "render_modes": render_modes(list(self.metadata["render_modes"]))}
+        self._window: Window | None = None
         self.render_context = bool(render_context)
         self.action_mask_in_obs = action_mask_in_obs
         self.possible_agents = list(self.engine.agent_names)
@@ -182,9 +189,13 @@ class CMARLParallelEnv(ParallelEnv):
         """
         self._require_open()
         pinned = check_options("options", options, RESET_OPTIONS, IGNORED_RESET_OPTIONS).get("context")
+        if self.render_mode == "human" and self._window is None:  # before the episode changes: it may refuse
+            self._window = open_window(str(self.metadata.get("name", "cmarl")), self.metadata.get("render_fps", 10))
         self.engine.reset([0], seeds=[seed], pinned=[pinned])
         self._started = True
         self.agents = list(self.possible_agents)
+        if self.render_mode == "human":
+            self.render()
         return self._observations(), self._infos()
 
     def step(
@@ -205,6 +216,8 @@ class CMARLParallelEnv(ParallelEnv):
         truncations = {a: trunc for a in self.agents}
         if term or trunc:
             self.agents = []
+        if self.render_mode == "human":
+            self.render()
         return obs, rewards, terminations, truncations, infos
 
     def _action_array(self, actions: Mapping[str, Any]) -> NDArray[Any]:
@@ -283,7 +296,8 @@ class CMARLParallelEnv(ParallelEnv):
 
     def render(self) -> NDArray[np.uint8] | None:
         """An ``HxWx3`` uint8 frame when ``render_mode="rgb_array"`` (captioned with the context
-        when ``render_context=True``)."""
+        when ``render_context=True``); under ``"human"`` the frame goes to the window and the
+        result is ``None``."""
         if self.render_mode is None:
             return None
         self._require_reset()
@@ -292,11 +306,18 @@ class CMARLParallelEnv(ParallelEnv):
             from cmarl_envs.core.render import add_caption, context_lines
 
             frame = add_caption(frame, context_lines(self.engine.contexts[0], frame.shape[1]), size=12)
+        if self.render_mode == "human":
+            if self._window is not None:  # None only after close()
+                self._window.show(frame)
+            return None
         return frame
 
     def close(self) -> None:
         """Release the simulator; ``reset`` and ``step`` raise afterwards (closing twice is fine)."""
         self._closed = True
+        if self._window is not None:
+            self._window.close()
+            self._window = None
         self.task.close()
 
     # ------------------------------------------------------------------ checks

@@ -98,6 +98,11 @@ class BatchedJointVectorEnv(VectorEnv):
             "masked_actions",
         )
         num_envs = check_int("num_envs", num_envs, low=1)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(
+                f"render_mode={shown(render_mode)}: expected None or 'rgb_array' (a vector env returns its "
+                "envs' frames and opens no window; render_mode='human' is for one env)"
+            )
         engine_kwargs = {k: kwargs.pop(k) for k in engine_keys if k in kwargs}
         kwargs.pop("action_mask_in_obs", None)  # the joint view always carries masks
         self.render_context = bool(kwargs.pop("render_context", False))

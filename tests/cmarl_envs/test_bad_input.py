@@ -79,8 +79,8 @@ def test_step_after_the_end_and_before_reset(env):
 def test_bad_constructor_arguments():
     with pytest.raises(ValueError, match="n_discrete_actions=7"):
         cmarl_envs.make("balance", n_discrete_actions=7)
-    with pytest.raises(ValueError, match="render_mode='human'"):
-        cmarl_envs.make("balance", render_mode="human")
+    with pytest.raises(ValueError, match="render_mode='humane'"):  # "human" is a mode since issue 28
+        cmarl_envs.make("balance", render_mode="humane")
     with pytest.raises(ValueError, match="max_cycles=0"):
         cmarl_envs.make("balance", max_cycles=0)
     with pytest.raises(ValueError, match="continuous actions have no mask"):
