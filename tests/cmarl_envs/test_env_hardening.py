@@ -115,6 +115,7 @@ ARGUMENTS = [
     ("balance", "context_selector", "choice"),
     ("balance", "contexts", "mapping"),
     ("balance", "obs_context_features", "names"),
+    ("balance", "render_mode", "choice"),
     ("dispersion", "n_agents", "int"),
     ("dispersion", "n_food", "int"),
     ("dispersion", "food_radius", "real"),
