@@ -254,3 +254,19 @@ def test_city_tasks_are_registered():
         *_, infos = env.step({a: 0 for a in env.agents})
         env.close()
     assert "cmarl_envs/TrafficJinan3x4-v0" in __import__("gymnasium").registry
+
+
+def test_a_switch_is_a_whole_step_of_yellow_then_min_green(small):
+    """PyTSC's timing: yellow_time = delta_time = min_green = 5 s."""
+    roadnet, flow, _ = small
+    env = cmarl_envs.make("traffic_cityflow", roadnet_file=roadnet, flow_file=flow, max_cycles=10, permute_agents=False)
+    task = env.task
+    assert (task.delta_time, task.yellow_time, task.min_green) == (5, 5, 5)
+    env.reset(seed=0, options={"context": {"flow_seed": 0, "time_jitter": 0.0, "demand_scale": 1.0}})
+    *_, infos = env.step({"agent_0": 3, "agent_1": 0})
+    assert task.sim.signal_states(["intersection_1_1"])[0] == task.signals[0].greens[3], "green 3 from t = 5 s"
+    assert infos["agent_0"]["action_mask"].tolist() == [0, 0, 0, 1, 0, 0, 0, 0], "held: the new green's 5 s"
+    assert infos["agent_1"]["action_mask"].sum() == 8
+    *_, infos = env.step({"agent_0": 3, "agent_1": 0})
+    assert infos["agent_0"]["action_mask"].sum() == 8
+    env.close()
