@@ -108,7 +108,7 @@ class DispersionTask(PhysicsTask):
     name = "dispersion"
     default_max_cycles = 100
     force_multiplier = 1.0
-    world_bytes = 50_000
+    world_bytes = 45_000
 
     def __init__(
         self,

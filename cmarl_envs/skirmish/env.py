@@ -116,7 +116,7 @@ RETURN_SCALE = 20.0
 N_MOVES = 6  # no-op, stop, N, S, E, W
 #: bytes of one battle besides its observations, state and masks, and per pair of units (the
 #: kernel's distances), from batches of 5v5 to 400v400, rounded down (:mod:`cmarl_envs.core.memory`).
-BATTLE_BYTES, PAIR_BYTES = 8_000, 8
+BATTLE_BYTES, PAIR_BYTES = 5_000, 8
 
 
 def context_features(sc: Scenario) -> tuple[ContextFeature, ...]:

@@ -77,3 +77,24 @@ def test_the_machine_says_how_much_memory_it_has():
     free = REAL_AVAILABLE()
     assert free is None or free > 0
     assert memory.format_bytes(2.75e12) == "2.8 TB" and memory.format_bytes(512) == "512 B"
+
+
+#: bytes per env measured on Linux (CPython 3.11, pymunk 7.4, numpy 2.4): the growth of the
+#: process's resident memory over building, resetting and stepping 2,000 envs (20,000 skirmish)
+MEASURED = {
+    "balance": 305_000,
+    "dispersion": 56_000,
+    "passage": 259_000,
+    "reverse_transport": 270_000,
+    "wheel": 173_000,
+    "protoss_5_vs_5": 26_500,
+    "zerg_10_vs_11": 61_000,
+}
+
+
+@pytest.mark.parametrize("name", sorted(MEASURED))
+def test_the_estimates_lean_low_but_close_to_what_was_measured(name):
+    vec = make_vector(name, num_envs=2)
+    estimate = max(vec.engine.bytes_per_env, vec.task.bytes_per_env)
+    vec.close()
+    assert 0.7 * MEASURED[name] <= estimate <= MEASURED[name], f"{name}: {estimate:.0f} bytes per env"
