@@ -135,3 +135,17 @@ def test_matplotlibs_own_window_draws_frames(monkeypatch):
     assert win._image.get_array().shape == (20, 20, 3)
     win.close()
     win.close()
+
+
+def test_pygames_own_window_draws_frames(monkeypatch):
+    """The real pygame window, on SDL's dummy video driver (skipped where pygame is not installed)."""
+    pygame = pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    win = window.PygameWindow("balance_v0", 1000)
+    win.show(np.zeros((40, 30, 3), np.uint8))
+    assert pygame.display.get_surface().get_size() == (30, 40)
+    win.show(np.full((20, 50, 3), 255, np.uint8))
+    assert pygame.display.get_surface().get_size() == (50, 20)
+    win.close()
+    win.close()
+    assert not pygame.display.get_init()
