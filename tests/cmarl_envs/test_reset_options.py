@@ -138,3 +138,20 @@ def test_pettingzoos_probe_key_is_ignored_with_a_warning():
         env.reset(seed=0, options={"options": 1, "contxt": {}})
     with pytest.warns(UserWarning, match="is ignored"):
         parallel_api_test(cmarl_envs.make("balance", masked_actions="noop"), num_cycles=5)
+
+
+@pytest.mark.sumo
+def test_the_traffic_context_passes_back_schedule_included():
+    """The case the issue reports (``unknown context feature 'schedule'``), fixed in the core."""
+    pytest.importorskip("libsumo")
+    env = cmarl_envs.make("traffic_grid3x4", max_cycles=20)
+    try:
+        env.reset(seed=0)
+        context = env.context
+        assert "schedule" in context
+        env.reset(seed=1, options={"context": context})
+        assert env.context == context
+        with pytest.raises(ValueError, match="context 'schedule' = .* differs from"):
+            env.reset(options={"context": {**context, "schedule": [{"name": "morning", "start": 0}]}})
+    finally:
+        env.close()
