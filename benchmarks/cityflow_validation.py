@@ -232,6 +232,10 @@ def main() -> None:
                       f"queue {m['network_queue']:.1f}, delay {m['speed_delay']:.3f}, "
                       f"{m['wall_s']:.0f} s wall", flush=True)  # fmt: skip
         results[city] = row
+        _write(results)  # after each city: an interrupted run keeps what it measured
+
+
+def _write(results: dict) -> None:
     results["_machine"] = {
         "when": datetime.now(timezone.utc).isoformat(timespec="seconds"), "platform": platform.platform(),
         "cpus": os.cpu_count(), "load": os.getloadavg(),

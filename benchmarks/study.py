@@ -146,20 +146,23 @@ ABLATIONS = {"caid_wo_ai": ("CAID w/o AI", {"identities": "none"}),
 TABLE1_STEPS = 1_000_000
 
 
+#: PyTSC's episodes, the paper's: 360-s slices (72 decisions) of one continuing hour of simulation
+TABLE1_ENV = {"max_cycles": 72, "continuing": True, "permute_agents": True}
+
+
 def _table1_cells() -> dict[str, Cell]:
     cells = {}
+    q = "network_queue_mean"
     for city, env_id in CITIES.items():
-        cells[f"{city}__caid"] = Cell(city, env_id, "CAID", "CAID", TABLE1_STEPS, metric="network_queue_mean",
-                                      group="table1")  # fmt: skip
-        cells[f"{city}__qmix"] = Cell(city, env_id, "QMIX", "QMIX", TABLE1_STEPS, metric="network_queue_mean",
-                                      group="table1")  # fmt: skip
+        cells[f"{city}__caid"] = Cell(city, env_id, "CAID", "CAID", TABLE1_STEPS, {}, TABLE1_ENV, q, "table1")
+        cells[f"{city}__qmix"] = Cell(city, env_id, "QMIX", "QMIX", TABLE1_STEPS, {}, TABLE1_ENV, q, "table1")
     for name, (label, kwargs) in ABLATIONS.items():
         cells[f"jinan_3x4__{name}"] = Cell("jinan_3x4", CITIES["jinan_3x4"], "CAID", label, TABLE1_STEPS, kwargs,
-                                           metric="network_queue_mean", group="table1")  # fmt: skip
+                                           TABLE1_ENV, q, "table1")  # fmt: skip
     # the pilot that measures the cost per step (20k steps of each) before the long runs
     for algo in ("CAID", "QMIX"):
-        cells[f"table1_pilot__{algo.lower()}"] = Cell("jinan_3x4", CITIES["jinan_3x4"], algo, algo, 20_000,
-                                                      metric="network_queue_mean", group="table1_pilot")  # fmt: skip
+        cells[f"table1_pilot__{algo.lower()}"] = Cell("jinan_3x4", CITIES["jinan_3x4"], algo, algo, 20_000, {},
+                                                      TABLE1_ENV, q, "table1_pilot")  # fmt: skip
     return cells
 
 

@@ -46,9 +46,18 @@ normalisation, without the flicker penalty.
 
 ## Episode End
 Truncated after ``max_cycles`` decisions (default 720: the flow file's hour at
-``delta_time=5``, as CoLight, PressLight and LibSignal run these datasets). PyTSC instead
-cuts the hour into ten 360-s episodes of one continuing simulation; ``max_cycles=72``
-gives its episode length, from an empty network.
+``delta_time=5``, as CoLight, PressLight and LibSignal run these datasets).
+
+``continuing=True`` runs PyTSC's episodes instead (the CAID paper's setting): one
+simulation of ``sim_length`` seconds (3,600) is cut into episodes of ``max_cycles``
+decisions (PyTSC's 360 s: ``max_cycles=72``), each going on from where the last one
+stopped, signals and vehicles included; the next episode's context is the running
+simulation's (a new flow, and a new simulation from an empty network, come when the hour
+is over or when a context with another flow is given). ``infos[agent]["cmarl_episode_window"]``
+is the episode's slice of the hour (0 to 9), the state's clock is the hour's, and SUMO's
+trip statistics (the travel times) count from the start of the hour, as CityFlow's average
+travel time does in PyTSC. An episode after the first of its hour depends on the actions of
+the episodes before it, so a pinned context replays the hour, not one slice of it.
 
 ## Context
 
@@ -73,8 +82,8 @@ CityFlow's average travel time, our ``travel_time_with_unfinished``.
 ## Arguments
 ``city`` (``"jinan_3x4"``, ``"hangzhou_4x4"``, ``"newyork_16x1"``; set by the task name) or
 ``roadnet_file=`` with ``flow_file=`` (``traffic_cityflow`` with neither is Jinan);
-``switch=False``; and every argument of :class:`~cmarl_envs.traffic.grid.TrafficGridTask` but
-the grid's and ``route_file``
+``switch=False``; ``continuing=False`` and ``sim_length=3600`` (s); and every argument
+of :class:`~cmarl_envs.traffic.grid.TrafficGridTask` but the grid's and ``route_file``
 (``delta_time=5``, ``yellow_time=5``, ``min_green=5`` here).
 
 ## Version History
@@ -90,7 +99,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cmarl_envs.core.base import CMARLParallelEnv
-from cmarl_envs.core.checks import check_bool
+from cmarl_envs.core.checks import check_bool, check_int
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.traffic.cityflow import CityFlowScenario, convert_cityflow
 from cmarl_envs.traffic.datasets import CITIES, dataset_files
@@ -125,6 +134,8 @@ class TrafficCityTask(TrafficGridTask):
         roadnet_file: str | os.PathLike | None = None,
         flow_file: str | os.PathLike | None = None,
         switch: bool = False,
+        continuing: bool = False,
+        sim_length: int = 3600,
         delta_time: int = 5,
         yellow_time: int = 5,
         min_green: int = 5,
@@ -154,6 +165,10 @@ class TrafficCityTask(TrafficGridTask):
         self.city = city
         self.scenario: CityFlowScenario = convert_cityflow(roadnet_file, flow_file)
         self.switch = check_bool("switch", switch)
+        self.continuing = check_bool("continuing", continuing)
+        self.sim_length = check_int("sim_length", sim_length, low=1)
+        if self.switch and self.continuing:
+            raise ValueError("switch=True with continuing=True is not supported: the switch is set per episode")
         super().__init__(
             num_envs,
             net_file=self.scenario.net_file,
@@ -168,9 +183,36 @@ class TrafficCityTask(TrafficGridTask):
         self.features = CITY_FEATURES + ((SWITCH_FEATURE,) if self.switch else ())
         self.flow: tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]] | None = None
         self._all_lanes_limit: NDArray[np.float64] | None = None
+        #: with ``continuing=True``: the running simulation's flow features, and this episode's slice of it
+        self._hour: dict[str, Any] | None = None
+        self.window = 0
+
+    def _hour_running(self) -> bool:
+        """Whether a continuing simulation has time left for another episode."""
+        return self.continuing and self.loaded and self.time + self.horizon_seconds <= self.begin_time + self.sim_length
+
+    def sample_context(
+        self, rng: np.random.Generator, distribution: str, partial: dict[str, Any]
+    ) -> dict[str, Any] | None:
+        # a continuing simulation keeps its flow: the next episode's context is the running one's
+        if self._hour_running() and not any(f.name in partial for f in self.features):
+            return dict(self._hour)
+        return None
 
     def reset_envs(self, env_ids: NDArray[np.int64], contexts: list[dict[str, Any]]) -> None:
         ctx = contexts[0]
+        if self.continuing and self.sim_length % self.horizon_seconds:
+            raise ValueError(
+                f"continuing=True: sim_length={self.sim_length} s must be a whole number of episodes of "
+                f"max_cycles x delta_time = {self.horizon_seconds} s"
+            )
+        flow = {f.name: ctx[f.name] for f in self.features}
+        if self._hour_running() and flow == self._hour:
+            self.context = dict(ctx)  # the same flow; a new agent permutation
+            self.window += 1
+            self.metrics.reset()  # the episode's own queue and delay; SUMO's trip statistics span the hour
+            return
+        self._hour, self.window = flow, 0
         self.context = dict(ctx)
         self.seed = context_seed(ctx)
         rng = np.random.default_rng(int(ctx["flow_seed"]))
@@ -203,6 +245,15 @@ class TrafficCityTask(TrafficGridTask):
     def _load(self) -> None:
         super()._load()
         self._all_lanes_limit = None
+
+    def state(self, observations: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
+        out = super().state(observations)
+        if self.continuing:  # the clock of the simulation's hour, not of the episode's slice
+            out[:, -1] = (self.time - self.begin_time) / self.sim_length
+        return out
+
+    def episode_stats(self, b: int) -> dict[str, Any]:
+        return {**super().episode_stats(b), "window": self.window}
 
     def schedule(self, context: dict[str, Any]) -> list[dict[str, Any]] | None:
         if not self.switch:

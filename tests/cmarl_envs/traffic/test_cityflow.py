@@ -270,3 +270,32 @@ def test_a_switch_is_a_whole_step_of_yellow_then_min_green(small):
     *_, infos = env.step({"agent_0": 3, "agent_1": 0})
     assert infos["agent_0"]["action_mask"].sum() == 8
     env.close()
+
+
+def test_continuing_episodes_are_slices_of_one_hour(small):
+    """PyTSC's episodes: 360-s slices of one simulation; a new flow when the hour is over."""
+    roadnet, flow, _ = small
+    env = cmarl_envs.make("traffic_cityflow", roadnet_file=roadnet, flow_file=flow, max_cycles=12,
+                          continuing=True, sim_length=180)  # fmt: skip
+    task = env.task
+    seen = []
+    for episode in range(4):
+        env.reset(seed=episode)
+        seen.append((dict(env.context), task.time, task.window))
+        while env.agents:
+            *_, infos = env.step({a: 0 for a in env.agents})
+        if episode == 1:
+            assert env.task.metrics.summary(task.sim)["departed"] > 0
+    strip = [{k: v for k, v in c.items() if k != "agent_to_entity"} for c, _, _ in seen]
+    assert [t for _, t, _ in seen] == [0, 60, 120, 0] and [w for *_, w in seen] == [0, 1, 2, 0]
+    assert strip[0] == strip[1] == strip[2] != strip[3], "one flow per hour, a new one after it"
+    # an explicit context with another flow starts a new hour at once
+    env.reset(seed=9)
+    env.step({a: 0 for a in env.agents})
+    env.reset(seed=9, options={"context": {**strip[3], "flow_seed": strip[3]["flow_seed"] + 1}})
+    assert task.time == 0 and task.window == 0
+    env.close()
+    with pytest.raises(ValueError, match="whole number of episodes"):
+        bad = cmarl_envs.make("traffic_cityflow", roadnet_file=roadnet, flow_file=flow, max_cycles=7,
+                              continuing=True, sim_length=180)  # fmt: skip
+        bad.reset(seed=0)
