@@ -21,13 +21,16 @@ says which env and which operation failed (the task wraps its calls with :data:`
 from __future__ import annotations
 
 import contextlib
+import gzip
 import hashlib
 import io
 import itertools
+import math
 import os
 import subprocess
 import tempfile
 import weakref
+import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from typing import Any
 
@@ -402,7 +405,111 @@ def _sumo_complaint(options: Sequence[str], begin: int) -> str:
     return "; ".join([*dict.fromkeys(lines)][:3] + [how])
 
 
-def check_inputs(net_file: str, route_file: str | None, begin: int = 0) -> None:
+#: the route-file elements that put something on the road, and those that spread them over time
+_DEPARTING = ("vehicle", "trip", "person", "container")
+_FLOWS = ("flow", "personFlow", "containerFlow")
+#: (route file digest, begin) -> why nothing departs ("" when something can)
+_checked_departures: dict[tuple[str, int], str] = {}
+
+
+def _seconds(text: str | None) -> float | None:
+    """A SUMO time attribute (``"25200"``, ``"7:00:00"``, ``"1:07:00:00"``) in seconds; None if not a time."""
+    if text is None:
+        return None
+    try:
+        parts = [float(x) for x in text.split(":")]
+    except ValueError:
+        return None
+    if not 1 <= len(parts) <= 4 or any(x != x for x in parts):
+        return None
+    return sum(x * unit for x, unit in zip(reversed(parts), (1, 60, 3600, 86400)))
+
+
+def _can_depart(tag: str, attrib: dict[str, str], interval: dict[str, str], begin: int) -> bool:
+    """Whether the element might put a vehicle (or person, container) on the road at or after ``begin``.
+
+    Anything not plainly in the past counts: ``depart="triggered"`` and the other special
+    departures, a flow without an end, times this reader does not understand (SUMO has
+    already accepted the file, so such a value means something to it).
+    """
+    if tag in _DEPARTING:
+        t = _seconds(attrib.get("depart"))
+        return t is None or t >= begin
+    if attrib.get("number", "").strip() == "0":
+        return False
+    end = attrib.get("end", interval.get("end"))
+    t = _seconds(end)
+    return end is None or t is None or t > begin
+
+
+def _departure_complaint(route_file: str, begin: int) -> str:
+    """Why no vehicle of ``route_file`` can depart at or after ``begin`` s; "" if one can (or the file is not XML)."""
+    with open(route_file, "rb") as f:
+        opener = gzip.open if f.read(2) == b"\x1f\x8b" else open
+    counts: dict[str, int] = {}
+    latest = -math.inf
+    root = ""
+    intervals: list[dict[str, str]] = [{}]
+    try:
+        with opener(route_file, "rb") as f:
+            for event, element in ET.iterparse(f, events=("start", "end")):
+                tag = element.tag
+                if event == "end":
+                    if tag == "interval":
+                        intervals.pop()
+                    element.clear()
+                    continue
+                root = root or tag
+                if tag == "include":
+                    return ""  # another file's demand: SUMO's to judge
+                if tag == "interval":
+                    intervals.append(dict(element.attrib))
+                if tag in _DEPARTING or tag in _FLOWS:
+                    if _can_depart(tag, element.attrib, intervals[-1], begin):
+                        return ""
+                    counts[tag] = counts.get(tag, 0) + 1
+                    last = element.get("depart") if tag in _DEPARTING else element.get("end", intervals[-1].get("end"))
+                    t = _seconds(last)
+                    latest = latest if t is None else max(latest, t)
+                elif tag != root:
+                    counts.setdefault(f"<{tag}>", 0)
+                    counts[f"<{tag}>"] += 1
+    except ET.ParseError:
+        return ""  # SUMO's own check says what is wrong with it
+    kinds = ("vehicle", "trip", "flow", "person", "personFlow", "container", "containerFlow")
+    if not any(counts.get(k) for k in kinds):
+        held = ", ".join(f"{n} {k}" for k, n in list(counts.items())[:5]) or "nothing"
+        held += ", ..." if len(counts) > 5 else ""
+        hint = " (a net file?)" if root == "net" else ""
+        return (
+            f"it defines no vehicle, trip, flow, person or container (expected <routes> holding some; "
+            f"found <{root}>{hint} holding {held})"
+        )
+    found = ", ".join(f"{counts[k]} {k}(s)" for k in kinds if counts.get(k))
+    return (
+        f"none of its {found} can depart at or after begin_time={begin} s: the last one departs "
+        f"(or ends) at {latest:g} s; expected a begin_time before that"
+    )
+
+
+def check_departures(route_file: str, begin: int = 0) -> None:
+    """Make sure something in ``route_file`` can depart at or after ``begin`` s.
+
+    SUMO accepts a route file in which nothing can ever depart (a file of unknown elements,
+    the net file given as the route file, departures all before ``--begin``) and runs an
+    empty network; an env would then learn on zero vehicles. The verdict is cached per file
+    content and begin time. A file that is not XML passes: SUMO's own check names its fault.
+
+    :raises SumoError: naming the file, what it holds and the begin time.
+    """
+    key = (_digest(route_file), int(begin))
+    if key not in _checked_departures:
+        _checked_departures[key] = _departure_complaint(route_file, int(begin))
+    if _checked_departures[key]:
+        raise SumoError(f"no vehicle can depart from the route file {route_file!r}: {_checked_departures[key]}")
+
+
+def check_inputs(net_file: str, route_file: str | None, begin: int = 0, departures: bool = False) -> None:
     """Make sure SUMO can load ``net_file`` (and ``route_file``) before a simulation starts.
 
     libsumo has no way back from some bad files (a net with corrupt shapes kills the process
@@ -410,13 +517,20 @@ def check_inputs(net_file: str, route_file: str | None, begin: int = 0) -> None:
     simulated second: the net alone, then with the routes, so that the error names the bad
     file. The verdict is cached per file content, so repeated resets pay nothing.
 
-    :raises SumoError: naming the file and SUMO's own message.
+    :param departures: also refuse a route file in which nothing can depart at or after
+        ``begin`` (:func:`check_departures`), checked after the net and before SUMO loads
+        the routes (SUMO catches up to a late ``--begin`` ``--route-steps`` at a time, which
+        takes hours for ``begin=10**12``). Not for a task that adds its vehicles itself (a
+        route file of route and type definitions only).
+    :raises SumoError: naming the file and SUMO's own message (or what the file lacks).
     """
     files = [("net file", net_file, ["-n", net_file])]
     if route_file is not None:
         files.append(("route file", route_file, ["-n", net_file, "-r", route_file]))
     key: tuple[str, ...] = (str(begin),)
     for what, path, options in files:
+        if what == "route file" and departures:
+            check_departures(path, begin)
         key += (_digest(path),)
         if key not in _checked_inputs:
             _checked_inputs[key] = _sumo_complaint(options, begin)

@@ -68,7 +68,10 @@ SUMO loads the episode at its first step (a reset itself runs no simulation).
 ## Episode End
 Never terminated; truncated after ``max_cycles`` decisions (default 720: 3,600 simulated
 seconds at ``delta_time=5``). Generated demand spans ``max_cycles * delta_time`` seconds,
-and the switch time is a fraction of that.
+and the switch time is a fraction of that; such an episode may last up to 30 days (its
+arrivals are drawn at reset), and any episode must end within SUMO's millisecond clock
+(``MAX_SIMULATED_SECONDS``). A route file in which nothing can depart at or after
+``begin_time`` is refused (a ``SumoError`` naming it) when the episode loads.
 
 ## Context
 Generated demand:
@@ -114,6 +117,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -124,7 +128,7 @@ from numpy.typing import NDArray
 
 from cmarl_envs.core.base import CMARLParallelEnv
 from cmarl_envs.core.cache import share_mode
-from cmarl_envs.core.checks import check_bool, check_optional_int, check_real, is_real, shown
+from cmarl_envs.core.checks import check_bool, check_optional_int, check_real, is_integer, is_real, shown
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.core.task import BatchedTask
 from cmarl_envs.traffic import _sumo
@@ -190,6 +194,36 @@ def _expand_split_edges(routes: GridRoutes, network: Network) -> GridRoutes:
     return dataclasses.replace(routes, edges=edges)
 
 
+#: the latest simulated second an episode may reach: SUMO counts milliseconds, and TraCI
+#: passes times as doubles, which hold whole milliseconds exactly up to 2**53.
+MAX_SIMULATED_SECONDS = 2**53 // 1000
+#: the longest episode with generated demand (30 days): its arrivals are all drawn at reset.
+MAX_GENERATED_SECONDS = 30 * 86_400
+
+
+def path_argument(name: str, value: Any) -> str:
+    """``value`` as a ``str`` path: a ``str`` or an ``os.PathLike`` of one (bytes paths refused).
+
+    :raises TypeError: naming the argument, for anything else (``123``, ``b"x.net.xml"``).
+    """
+    path = os.fspath(value) if isinstance(value, str | os.PathLike) else value
+    if not isinstance(path, str):
+        raise TypeError(
+            f"{name} must be a path (a str or os.PathLike, not bytes), got {shown(value)} ({type(value).__name__})"
+        )
+    return path
+
+
+def seconds_argument(name: str, value: Any, low: int) -> int:
+    """A whole number of seconds ``>= low`` (``5`` or ``5.0``); inf, NaN, ``2.5`` and non-numbers refused."""
+    expected = f"a whole number of seconds >= {low}"
+    if not is_real(value):
+        raise TypeError(f"{name} must be {expected}, got {shown(value)} ({type(value).__name__})")
+    if not (math.isfinite(value) and int(value) == value and value >= low):
+        raise ValueError(f"{name} must be {expected}, got {int(value) if is_integer(value) else float(value)}")
+    return int(value)
+
+
 class TrafficGridTask(BatchedTask):
     """One traffic episode on SUMO (``num_envs`` must be 1: one simulation per env)."""
 
@@ -232,8 +266,13 @@ class TrafficGridTask(BatchedTask):
         for key, value in (("block_length", block_length), ("turn_lane_length", turn_lane_length)):
             if value is not None:
                 check_real(key, value, low=0.0)
-        if not is_real(begin_time):
-            raise TypeError(f"begin_time must be a whole number of seconds >= 0, got {shown(begin_time)}")
+        net_file = None if net_file is None else path_argument("net_file", net_file)
+        route_file = None if route_file is None else path_argument("route_file", route_file)
+        begin_time = seconds_argument("begin_time", begin_time, 0)
+        if begin_time > MAX_SIMULATED_SECONDS:
+            raise ValueError(
+                f"begin_time must be at most {MAX_SIMULATED_SECONDS} s (SUMO's clock in milliseconds), got {begin_time}"
+            )
         self._check_arguments(backend, reward, on_teleport, time_to_teleport, delta_time, yellow_time, min_green)
         grid_args = {
             "rows": rows, "cols": cols, "block_length": block_length, "lanes": lanes,
@@ -253,7 +292,7 @@ class TrafficGridTask(BatchedTask):
             if route_file is None:
                 raise ValueError("net_file needs its demand: give route_file= (a SUMO .rou.xml) too")
             self.rows = self.cols = None
-            self.network = read_network(os.fspath(net_file))
+            self.network = read_network(net_file)
         else:
             rows, cols = (4 if rows is None else rows), (4 if cols is None else cols)
             if rows > 10 or cols > 26:
@@ -267,8 +306,6 @@ class TrafficGridTask(BatchedTask):
                 0 if turn_lanes is None else turn_lanes,
                 turn_lane_length,
             )
-        if begin_time < 0 or int(begin_time) != begin_time:
-            raise ValueError(f"begin_time={begin_time!r}: expected a whole number of seconds >= 0")
         if begin_time and route_file is None:
             raise ValueError(
                 f"begin_time={begin_time}: the generated demand starts at 0; begin_time is for a route_file "
@@ -276,9 +313,10 @@ class TrafficGridTask(BatchedTask):
             )
         self.begin_time = int(begin_time)
         if route_file is not None:
-            route_file = os.fspath(route_file)
             if not os.path.exists(route_file):
                 raise FileNotFoundError(f"route_file {route_file!r} does not exist")
+            if not os.path.isfile(route_file):
+                raise FileNotFoundError(f"route_file {route_file!r} is not a file")
             self.routes: GridRoutes | None = None
             self.route_file = route_file
             self.features = ROUTE_FILE_FEATURES
@@ -319,10 +357,7 @@ class TrafficGridTask(BatchedTask):
         if not (check_real("time_to_teleport", time_to_teleport) == -1 or time_to_teleport > 0):
             raise ValueError(f"time_to_teleport={time_to_teleport!r}: expected -1 (never) or a positive time in s")
         for key, value in (("delta_time", delta_time), ("yellow_time", yellow_time), ("min_green", min_green)):
-            if not is_real(value):
-                raise TypeError(f"{key} must be a positive whole number of seconds, got {shown(value)}")
-            if int(value) != value or value < 1:
-                raise ValueError(f"{key}={value!r}: expected a positive whole number of seconds")
+            seconds_argument(key, value, 1)
         if yellow_time > delta_time:
             raise ValueError(f"yellow_time={yellow_time} must not be longer than delta_time={delta_time}")
 
@@ -448,7 +483,9 @@ class TrafficGridTask(BatchedTask):
 
     def _load(self) -> None:
         try:  # before libsumo sees them: a bad net can crash it (see _sumo.check_inputs)
-            _sumo.check_inputs(self.network.net_file, self.route_file, self.begin_time)
+            _sumo.check_inputs(
+                self.network.net_file, self.route_file, self.begin_time, departures=self._route_file_departs()
+            )
         except _sumo.SumoError as e:
             self._fail("loading the episode", e)
         if self.sim is None:
@@ -463,6 +500,14 @@ class TrafficGridTask(BatchedTask):
         except (_sumo.SumoError, *_sumo.SUMO_ERRORS) as e:  # SumoError: a sumo subprocess that did not start
             self._fail("loading the episode", e)
         self.loaded = True
+
+    def _route_file_departs(self) -> bool:
+        """Whether the demand is the route file's own vehicles, so that one of them must be able to depart.
+
+        Not with generated demand, nor for a subclass that adds its vehicles itself (it
+        overrides :meth:`_insert_vehicles`: its route file may define only routes and types).
+        """
+        return self.routes is None and type(self)._insert_vehicles is TrafficGridTask._insert_vehicles
 
     def step(self, actions: NDArray[Any]) -> None:
         if self.broken:
@@ -676,6 +721,22 @@ class TrafficGridTask(BatchedTask):
             self.sim, self._finalizer, self.loaded = None, None, False
 
 
+def check_episode_length(task: TrafficGridTask, max_cycles: int) -> None:
+    """Refuse a ``max_cycles`` whose episode SUMO's clock (or, for generated demand, memory) cannot hold."""
+    seconds = max_cycles * task.delta_time
+    if task.begin_time + seconds > MAX_SIMULATED_SECONDS:
+        raise ValueError(
+            f"max_cycles must be at most {(MAX_SIMULATED_SECONDS - task.begin_time) // task.delta_time} "
+            f"(episodes end by {MAX_SIMULATED_SECONDS} s, SUMO's clock in milliseconds, at "
+            f"begin_time={task.begin_time} and delta_time={task.delta_time} s), got {max_cycles}"
+        )
+    if task.routes is not None and seconds > MAX_GENERATED_SECONDS:
+        raise ValueError(
+            f"max_cycles must be at most {MAX_GENERATED_SECONDS // task.delta_time} with generated demand "
+            f"(30 days at delta_time={task.delta_time} s: each episode's arrivals are drawn at reset), got {max_cycles}"
+        )
+
+
 class TrafficGridEnv(CMARLParallelEnv):
     __doc__ = __doc__
     task_class = TrafficGridTask
@@ -684,6 +745,7 @@ class TrafficGridEnv(CMARLParallelEnv):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         task = self.task
+        check_episode_length(task, self.max_cycles)
         task.horizon_steps = self.max_cycles  # the demand and the switch span the episode
         name = f"traffic_grid{task.rows}x{task.cols}_v0" if task.rows is not None else "traffic_net_v0"
         self.metadata = {**type(self).metadata, "name": name}

@@ -13,7 +13,7 @@ import os
 from typing import Any
 
 from cmarl_envs.core.base import module_api
-from cmarl_envs.traffic.grid import TrafficGridEnv, TrafficGridTask
+from cmarl_envs.traffic.grid import TrafficGridEnv, TrafficGridTask, path_argument
 from cmarl_envs.traffic.networks import demo_scenario
 
 
@@ -29,6 +29,8 @@ class TrafficNetTask(TrafficGridTask):
         route_file: str | os.PathLike | None = None,
         **kwargs: Any,
     ) -> None:
+        net_file = None if net_file is None else path_argument("net_file", net_file)
+        route_file = None if route_file is None else path_argument("route_file", route_file)
         if net_file is None and route_file is None:
             net_file, route_file = demo_scenario()
         elif net_file is None:

@@ -8,6 +8,7 @@ hypothesis cases reuse one env (SUMO is slow, and libsumo holds one simulation p
 
 from __future__ import annotations
 
+import math
 import re
 import subprocess
 import sys
@@ -163,6 +164,45 @@ def test_traffic_reset_seeds_are_checked(traffic_env, seed):
         assert "seed" in str(e) and env.context == before
         return
     assert is_integer(seed)
+
+
+NUMBERS = st.sampled_from(
+    [math.inf, -math.inf, math.nan, np.float64("nan"), 2**70, 10**12, -1, 0, 2.5, 5.0, np.int64(5), 3, "5", None]
+)
+
+
+@pytest.fixture(scope="module")
+def grid_files():
+    """``(net_file, route_file)`` of the generated 3x4 grid (the route file: its route definitions)."""
+    env = cmarl_envs.make("traffic_grid3x4")
+    files = env.task.network.net_file, env.task.route_file
+    env.close()
+    return files
+
+
+@FEW
+@given(key=st.sampled_from(["begin_time", "delta_time", "min_green", "yellow_time", "max_cycles"]), value=NUMBERS)
+def test_traffic_numbers_are_checked_and_named(grid_files, key, value):
+    """Issue 28: inf, NaN and sizes beyond SUMO's clock are our error naming the argument."""
+    CASES["traffic numbers"] += 1
+    kwargs = {"route_file": grid_files[1]} if key == "begin_time" else {}  # begin_time is for a route file
+    try:
+        env = cmarl_envs.make("traffic_grid3x4", **kwargs, **{key: value})
+    except (TypeError, ValueError) as e:
+        assert str(e).startswith(key) or f"{key}=" in str(e), str(e)
+        return
+    env.close()
+    assert is_integer(value) or float(value).is_integer()
+
+
+@FEW
+@given(key=st.sampled_from(["net_file", "route_file"]), value=st.sampled_from([123, b"x.net.xml", 1.5, ["x"], {}]))
+def test_traffic_paths_are_checked_and_named(grid_files, key, value):
+    """Issue 28: a path that is no str (nor an os.PathLike of one) is a TypeError naming the argument."""
+    CASES["traffic paths"] += 1
+    net, routes = grid_files
+    with pytest.raises(TypeError, match=rf"^{key} must be a path"):
+        cmarl_envs.make("traffic_net", **{"net_file": net, "route_file": routes, key: value})
 
 
 def test_zz_case_count():

@@ -15,7 +15,9 @@ corner), fringe nodes ``bottom<c>``, ``top<c>``, ``left<r>``, ``right<r>``, and 
 
 from __future__ import annotations
 
+import math
 import os
+import re
 import subprocess
 import tempfile
 import xml.etree.ElementTree as ET
@@ -24,7 +26,8 @@ from pathlib import Path
 
 from cmarl_envs.core.cache import cache_dir as core_cache_dir
 from cmarl_envs.core.cache import share_mode, write_text_atomic
-from cmarl_envs.traffic._sumo import netgenerate_binary
+from cmarl_envs.core.checks import shown
+from cmarl_envs.traffic._sumo import SumoError, netgenerate_binary
 
 
 @dataclass(frozen=True)
@@ -162,33 +165,88 @@ def _netgenerate(
             os.remove(tmp)
 
 
+def _number(net_file: str, element: str, key: str, value: str | None, positive: bool = False) -> float:
+    """Attribute ``key`` of ``element`` as a finite float (``> 0`` with ``positive``), else a :class:`SumoError`."""
+    expected = "a finite number > 0" if positive else "a finite number"
+    try:
+        x = float(value)  # type: ignore[arg-type]  # None (a missing attribute) is a TypeError
+    except (TypeError, ValueError):
+        x = math.nan
+    if not math.isfinite(x) or (positive and x <= 0):
+        got = f"no {key!r} attribute" if value is None else f"{key}={value!r}"
+        raise SumoError(f"net_file {net_file!r}: {element} must have {key} = {expected}, got {got}")
+    return x
+
+
+def _read_edges(root: ET.Element, net_file: str) -> tuple[dict, dict, list, dict]:
+    """``(junction positions, lane lengths, edges to draw, edge -> its end junction)`` of a net file."""
+    junctions = {}
+    for j in root.iter("junction"):
+        what = f"junction {j.get('id')!r}"
+        junctions[j.get("id")] = (_number(net_file, what, "x", j.get("x")), _number(net_file, what, "y", j.get("y")))
+    lane_length, edges, edge_to = {}, [], {}
+    for e in root.iter("edge"):
+        for lane in e.iter("lane"):
+            lane_length[lane.get("id")] = _number(
+                net_file, f"lane {lane.get('id')!r}", "length", lane.get("length"), positive=True
+            )
+        if e.get("function") in ("internal", "crossing", "walkingarea") or e.get("from") is None:
+            continue
+        for end in ("from", "to"):
+            if e.get(end) not in junctions:
+                raise SumoError(
+                    f"net_file {net_file!r}: edge {e.get('id')!r} has {end}={e.get(end)!r}, "
+                    "a junction the file does not define"
+                )
+        edges.append((e.get("id"), junctions[e.get("from")], junctions[e.get("to")]))
+        edge_to[e.get("id")] = e.get("to")
+    return junctions, lane_length, edges, edge_to
+
+
+def _read_links(root: ET.Element, net_file: str, lane_length: dict) -> dict[str, dict[int, tuple[str, str]]]:
+    """``{traffic light: {link index: (incoming lane, outgoing lane)}}`` of a net file's controlled connections."""
+    links: dict[str, dict[int, tuple[str, str]]] = {}
+    for c in root.iter("connection"):
+        tl = c.get("tl")
+        if tl is None:
+            continue
+        what = f"connection from={c.get('from')!r} to={c.get('to')!r} of traffic light {tl!r}"
+        index = c.get("linkIndex")
+        if index is None or not re.fullmatch(r"\s*[0-9]+\s*", index):
+            got = "no 'linkIndex' attribute" if index is None else f"linkIndex={index!r}"
+            raise SumoError(f"net_file {net_file!r}: {what} must have linkIndex = a whole number >= 0, got {got}")
+        pair = (f"{c.get('from')}_{c.get('fromLane')}", f"{c.get('to')}_{c.get('toLane')}")
+        for lane in pair:
+            if lane not in lane_length:
+                raise SumoError(f"net_file {net_file!r}: {what} uses lane {lane!r}, which the file does not define")
+        links.setdefault(tl, {})[int(index)] = pair
+    return links
+
+
 def read_network(net_file: str) -> Network:
     """The signals (incoming lanes, links, outgoing lanes, green phases) and edges of a net file.
 
     A signal is a ``tlLogic`` (its first program) with controlled links; its greens are the
     program's states with no yellow that are not all red, de-duplicated, in program order.
+
+    :raises TypeError: for a ``net_file`` that is no ``str`` path.
+    :raises SumoError: for a file whose elements the task cannot use (a lane without a
+        positive length, a junction without coordinates, an edge from a junction the file
+        does not define, a controlled connection without a whole ``linkIndex`` or between
+        lanes the file does not define, a phase without a state), naming the file and the element.
     """
+    if not isinstance(net_file, str):
+        raise TypeError(f"net_file must be a str path, got {shown(net_file)} ({type(net_file).__name__})")
     if not os.path.exists(net_file):
         raise FileNotFoundError(f"net_file {net_file!r} does not exist")
+    if not os.path.isfile(net_file):
+        raise FileNotFoundError(f"net_file {net_file!r} is not a file")
     try:
         root = ET.parse(net_file).getroot()
     except ET.ParseError as e:
         raise ValueError(f"net_file {net_file!r} is not valid XML: {e}") from None
-    junctions = {j.get("id"): (float(j.get("x")), float(j.get("y"))) for j in root.iter("junction")}
-    lane_length, edges, edge_to = {}, [], {}
-    for e in root.iter("edge"):
-        for lane in e.iter("lane"):
-            lane_length[lane.get("id")] = float(lane.get("length"))
-        if e.get("function") in ("internal", "crossing", "walkingarea") or e.get("from") is None:
-            continue
-        edges.append((e.get("id"), junctions[e.get("from")], junctions[e.get("to")]))
-        edge_to[e.get("id")] = e.get("to")
-    links: dict[str, dict[int, tuple[str, str]]] = {}
-    for c in root.iter("connection"):
-        tl = c.get("tl")
-        if tl is not None:
-            pair = (f"{c.get('from')}_{c.get('fromLane')}", f"{c.get('to')}_{c.get('toLane')}")
-            links.setdefault(tl, {})[int(c.get("linkIndex"))] = pair
+    junctions, lane_length, edges, edge_to = _read_edges(root, net_file)
+    links = _read_links(root, net_file, lane_length)
     signals, seen = [], set()
     for logic in root.iter("tlLogic"):
         tls = logic.get("id")
@@ -196,6 +254,8 @@ def read_network(net_file: str) -> Network:
             continue  # no controlled links, or a second program of the same signal
         seen.add(tls)
         states = [p.get("state") for p in logic.iter("phase")]
+        if None in states:
+            raise SumoError(f"net_file {net_file!r}: a phase of traffic light {tls!r} has no state attribute")
         greens = tuple(dict.fromkeys(s for s in states if "y" not in s.lower() and set(s) - set("rs")))
         if not greens:
             raise ValueError(f"{net_file}: traffic light {tls!r} has no green phase in its program")
@@ -207,6 +267,11 @@ def read_network(net_file: str) -> Network:
         else:  # a signal joining several junctions: the centre of the junctions it controls
             ends = {edge_to[e] for e in (lane.rsplit("_", 1)[0] for lane in lanes) if e in edge_to}
             pts = [junctions[j] for j in ends]
+            if not pts:
+                raise SumoError(
+                    f"net_file {net_file!r}: traffic light {tls!r} is no junction and none of its lanes "
+                    "ends at a junction the file defines"
+                )
             xy = (sum(p[0] for p in pts) / len(pts), sum(p[1] for p in pts) / len(pts))
         signals.append(
             Signal(
