@@ -444,6 +444,16 @@ class TrafficGridTask(BatchedTask):
 
     # ------------------------------------------------------------------ episode
     @property
+    def horizon_steps(self) -> int:
+        """Decisions in a full episode: the env's ``max_cycles`` (checked by :func:`check_episode_length`)."""
+        return self._horizon_steps
+
+    @horizon_steps.setter
+    def horizon_steps(self, steps: int) -> None:
+        check_episode_length(self, steps)
+        self._horizon_steps = steps
+
+    @property
     def horizon_seconds(self) -> int:
         """Simulated seconds of a full episode."""
         return self.horizon_steps * self.delta_time
@@ -745,7 +755,6 @@ class TrafficGridEnv(CMARLParallelEnv):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         task = self.task
-        check_episode_length(task, self.max_cycles)
-        task.horizon_steps = self.max_cycles  # the demand and the switch span the episode
+        task.horizon_steps = self.max_cycles  # the demand and the switch span the episode (checked there)
         name = f"traffic_grid{task.rows}x{task.cols}_v0" if task.rows is not None else "traffic_net_v0"
         self.metadata = {**type(self).metadata, "name": name}

@@ -155,6 +155,19 @@ def test_a_max_cycles_beyond_the_clock_names_it(custom_net):
     cmarl_envs.make("traffic_grid3x4", max_cycles=43200, delta_time=60).close()  # 30 days: still built
 
 
+def test_a_city_max_cycles_beyond_the_clock_names_it(tmp_path):
+    """The CityFlow cities share the check (through the task's ``horizon_steps``)."""
+    from cityflow_files import write_dataset
+
+    roadnet, flow = write_dataset(tmp_path)
+    with pytest.raises(ValueError, match=r"^max_cycles must be at most 1801439850948 \(episodes end by"):
+        cmarl_envs.make("traffic_cityflow", roadnet_file=roadnet, flow_file=flow, max_cycles=2**70)
+    env = cmarl_envs.make("traffic_cityflow", roadnet_file=roadnet, flow_file=flow, max_cycles=4)
+    _first_step(env)  # its route file defines routes and types only: still accepted
+    assert env.task.horizon_steps == 4
+    env.close()
+
+
 def test_yellow_time_may_equal_delta_time(custom_net):
     net, routes = custom_net
     env = net_v0.parallel_env(net_file=net, route_file=routes, max_cycles=3, delta_time=4, yellow_time=4.0)
