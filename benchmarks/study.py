@@ -33,6 +33,11 @@ session; ``echo 19 > /proc/self/autogroup`` in that session's shell lowers the w
     python benchmarks/study.py run --group pilot --seeds 0 1 --jobs 2 --snapshot
     python benchmarks/study.py run --group physics --seeds 0 1 2 --jobs 2 --snapshot
     python benchmarks/study.py run --group baselines --seeds 0 1 2 --jobs 2 --snapshot   # issue 13
+    # Table 1 (issue 25): whole hours in every evaluation (80 episodes = 10 slices on each of the 8 envs)
+    python benchmarks/study.py run --group table1_pilot --seeds 0 --eval-every 20000 --eval-episodes 8 \
+        --final-episodes 8 --checkpoint-every 5000 --snapshot
+    python benchmarks/study.py run --cells jinan_3x4__caid jinan_3x4__qmix --seeds 0 1 2 --eval-every 100000 \
+        --eval-episodes 80 --final-episodes 80 --snapshot
     python benchmarks/study.py status
     python benchmarks/study.py report        # docs/results.md and its plots (benchmarks/study_report.py)
 """

@@ -362,12 +362,11 @@ def report(results: Path, docs: Path, planned: int = 3) -> None:
     everything = {t: c for g, ts in groups.items() if g in ("physics", "skirmish") for t, c in ts.items()}
     lines += ["## Across tasks: CAID against QMIX", "", *aggregate_table(everything, planned), ""]
     lines += ["## Skirmish calibration against SMACv2", "", *calibration_table(everything), ""]
-    if "table1" in groups:
-        sys.path.insert(0, str(ROOT / "benchmarks"))
-        from study_table1 import section
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from study_table1 import section  # the paper's numbers and the controllers' rows even before a run lands
 
-        validation = ROOT / "benchmarks" / "results" / "cityflow_validation.json"
-        lines += section(runs, validation, planned, mean_ci, interval_estimates)
+    validation = ROOT / "benchmarks" / "results" / "cityflow_validation.json"
+    lines += section(runs, validation, planned, mean_ci, interval_estimates)
     lines += tsne_section(docs)
     if NOTES.exists():
         lines += [NOTES.read_text()]
