@@ -140,9 +140,10 @@ def section(runs: list[Run], validation_file: Path, min_seeds: int, mean_ci: Any
         "Table 1 (PyTSC on CityFlow, 2M steps, 5 seeds). Queue: halting vehicles on every lane (PyTSC's `n_queued`); "
         "delay: 1 - mean lane speed over its limit (PyTSC's dimensionless `mean_delay`); travel time: CityFlow's "
         "average travel time, s. Lower is better in all three. Ours: the final greedy evaluation, mean over seeds "
-        "[95 % bootstrap interval], queue and delay averaged over the episode's decisions (PyTSC logs them at "
-        "the last step of a 360-s episode), episodes of the whole hour (PyTSC: 360-s slices of it). The "
-        "controllers' rows are one episode of the recorded flow (`benchmarks/cityflow_validation.py`). "
+        "[95 % bootstrap interval] over 80 episodes a split (ten 360-s slices of the hour on each of the 8 envs, "
+        "PyTSC's episodes: `continuing=True, max_cycles=72`), queue and delay averaged over each episode's "
+        "decisions (PyTSC logs them at its last step). The controllers' rows are one episode of the whole hour "
+        "on the recorded flow (`benchmarks/cityflow_validation.py`), so they are not the same average. "
         "Seeds: Jinan/Hangzhou/New York.",
         "",
     ]
