@@ -1,7 +1,7 @@
 # The commands a newcomer types. Each builds the virtual environment on first use.
 #   make demo   train CAID on protoss_5_vs_5 for a minute, print its learning curve, save the model
 #   make gifs   roll out every physics task, protoss_5_vs_5 and traffic_grid3x4, write GIFs to outputs/
-#   make test   lint and run the test suite
+#   make test   lint (ruff check, ruff format --check) and run the test suite
 VENV ?= .venv
 PYTHON ?= python3
 # CI pins the CPU build that lies on its machine; elsewhere pip picks your usual torch.
@@ -28,6 +28,7 @@ gifs: $(VENV)/.installed
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 test: lint
 	$(PY) -m pytest -q

@@ -124,8 +124,9 @@ def _cells() -> dict[str, Cell]:
     }  # fmt: skip
     # issue 13's table: every algorithm of caid_algo on Balance-v0 at 200k steps (random: balance__random)
     for algo in ("QMIX", "VDN", "QPLEX", "CWQMIX", "OWQMIX", "COLA", "VMIX", "RIIT", "ROMA", "RODE", "CAID"):
-        cells[f"baselines__{algo.lower()}"] = Cell("balance", balance, algo, algo, 200_000,
-                                                   env_kwargs={"permute_agents": True}, group="baselines")
+        cells[f"baselines__{algo.lower()}"] = Cell(
+            "balance", balance, algo, algo, 200_000, env_kwargs={"permute_agents": True}, group="baselines"
+        )
     for race in ("protoss", "terran", "zerg"):
         env_id = f"cmarl_envs/{race.capitalize()}5Vs5-v0"
         for algo in ("QMIX", "CAID") if race == "protoss" else ("QMIX",):

@@ -65,11 +65,15 @@ def main() -> None:
     waves = -(-len(todo) // 2)
     print(f"{len(todo)} runs x {args.steps:,} steps, 2 at a time")
     print(f"plain processes: {plain:.1f} s wall, mean train {sum(plain_train) / len(todo):.1f} s per run")
-    print(f"Ray Tune sweep:  {ray_wall:.1f} s wall ({init:.1f} s of it ray.init), "
-          f"mean train {sum(ray_train) / len(todo):.1f} s per run")
+    print(
+        f"Ray Tune sweep:  {ray_wall:.1f} s wall ({init:.1f} s of it ray.init), "
+        f"mean train {sum(ray_train) / len(todo):.1f} s per run"
+    )
     print(f"ratio Ray / plain: {ray_wall / plain:.3f} wall, {sum(ray_train) / sum(plain_train):.3f} in-run training")
-    print(f"overhead: {ray_wall - plain:.1f} s in all ({(ray_wall - plain) / plain * 100:.1f} %), "
-          f"{(ray_wall - init - plain) / waves:.1f} s per trial (of {waves} waves) besides ray.init")
+    print(
+        f"overhead: {ray_wall - plain:.1f} s in all ({(ray_wall - plain) / plain * 100:.1f} %), "
+        f"{(ray_wall - init - plain) / waves:.1f} s per trial (of {waves} waves) besides ray.init"
+    )
 
 
 if __name__ == "__main__":

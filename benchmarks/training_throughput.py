@@ -102,9 +102,11 @@ def main() -> None:
     for name in models:
         if name == first:
             continue
-        print(f"{name} wall time / {first} wall time, median of {args.rounds} rounds: "
-              f"{statistics.median(ratios[name]):.2f} (rounds: {', '.join(f'{x:.2f}' for x in ratios[name])}); "
-              f"all rounds pooled: {total[name] / total[first]:.2f}" + (" (bar: <= 1.5)" if name == "CAID" else ""))
+        print(
+            f"{name} wall time / {first} wall time, median of {args.rounds} rounds: "
+            f"{statistics.median(ratios[name]):.2f} (rounds: {', '.join(f'{x:.2f}' for x in ratios[name])}); "
+            f"all rounds pooled: {total[name] / total[first]:.2f}" + (" (bar: <= 1.5)" if name == "CAID" else "")
+        )
     for name in models:
         rate = statistics.median(rates[name])
         print(f"{name} learn(1_000_000) at its median rate ({rate:.0f} steps/s): {1_000_000 / rate / 60:.1f} min"

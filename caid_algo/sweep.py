@@ -164,15 +164,21 @@ def run_sweep(
     storage = str(log_folder) if "://" in str(log_folder) else str(Path(log_folder, "tune").resolve())
     tuner = tune.Tuner(
         tune.with_resources(trial, {"cpu": cpus_per_trial, "gpu": gpus}),
-        param_space={"spec": tune.grid_search([s.to_dict() for s in todo]), "commit": source_commit(),
-                     "torch_threads": max(1, int(cpus_per_trial))},  # fmt: skip
+        param_space={
+            "spec": tune.grid_search([s.to_dict() for s in todo]),
+            "commit": source_commit(),
+            "torch_threads": max(1, int(cpus_per_trial)),
+        },  # fmt: skip
         tune_config=tune.TuneConfig(
             max_concurrent_trials=max_concurrent or None,
             trial_name_creator=lambda t: _run_of(t.config),
             trial_dirname_creator=lambda t: _run_of(t.config),
         ),
         run_config=tune.RunConfig(
-            name=name, storage_path=storage, verbose=verbose, callbacks=[writer, *callbacks],
+            name=name,
+            storage_path=storage,
+            verbose=verbose,
+            callbacks=[writer, *callbacks],
             failure_config=tune.FailureConfig(max_failures=max_failures),
             checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
         ),
@@ -237,12 +243,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", nargs="+", type=seed_int, default=[0, 1, 2])
     p.add_argument("-n", "--n-timesteps", type=positive_int, required=True, help="env steps per run")
     p.add_argument("--env-kwargs", nargs="+", action=StoreDict, default={}, metavar="KEY:VALUE")
-    p.add_argument("--env-grid", nargs="+", action=StoreDict, default={}, metavar="KEY:[V1,V2]",
-                   help="env arguments to sweep over, each a list")
-    p.add_argument("--hyperparams", nargs="+", action=StoreDict, default={}, metavar="KEY:VALUE",
-                   help="constructor arguments for every run, and n_envs:N")
-    p.add_argument("--grid", nargs="+", action=StoreDict, default={}, metavar="KEY:[V1,V2]",
-                   help="hyperparameters to sweep over, each a list")
+    p.add_argument(
+        "--env-grid",
+        nargs="+",
+        action=StoreDict,
+        default={},
+        metavar="KEY:[V1,V2]",
+        help="env arguments to sweep over, each a list",
+    )
+    p.add_argument(
+        "--hyperparams",
+        nargs="+",
+        action=StoreDict,
+        default={},
+        metavar="KEY:VALUE",
+        help="constructor arguments for every run, and n_envs:N",
+    )
+    p.add_argument(
+        "--grid",
+        nargs="+",
+        action=StoreDict,
+        default={},
+        metavar="KEY:[V1,V2]",
+        help="hyperparameters to sweep over, each a list",
+    )
     p.add_argument("--eval-freq", type=positive_int, default=20_000)
     p.add_argument("--eval-episodes", type=positive_int, default=32)
     p.add_argument("--final-episodes", type=positive_int, default=100)
@@ -253,8 +277,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--group", default="sweep", help="report group recorded with each result")
     p.add_argument("--cpus-per-trial", type=positive_float, default=1.0, help="CPUs each trial reserves (> 0)")
     p.add_argument("--gpus-per-trial", type=nonnegative_float, default=None, help="GPUs each trial reserves (>= 0)")
-    p.add_argument("--max-failures", type=restart_count, default=3,
-                   help="restarts of a trial, each from its last checkpoint (-1: without limit)")
+    p.add_argument(
+        "--max-failures",
+        type=restart_count,
+        default=3,
+        help="restarts of a trial, each from its last checkpoint (-1: without limit)",
+    )
     p.add_argument("--max-concurrent", type=nonnegative_int, default=0, help="trials at a time (0: as resources allow)")
     p.add_argument("--address", default=None, help="a Ray cluster's address (default RAY_ADDRESS, else local)")
     p.add_argument("--num-cpus", type=positive_int, default=None, help="CPUs of a local Ray (default all)")

@@ -47,18 +47,39 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     p.add_argument("--algo", required=True, type=algo_name, choices=ALGOS, help="the algorithm (any case: qmix)")
     p.add_argument("--env", required=True, help="a Gymnasium id (cmarl_envs/Balance-v0) or a cmarl task name")
-    p.add_argument("--env-kwargs", nargs="+", action=StoreDict, default={}, metavar="KEY:VALUE",
-                   help="env arguments, e.g. permute_agents:False max_cycles:100")
+    p.add_argument(
+        "--env-kwargs",
+        nargs="+",
+        action=StoreDict,
+        default={},
+        metavar="KEY:VALUE",
+        help="env arguments, e.g. permute_agents:False max_cycles:100",
+    )
     p.add_argument("--seed", type=seed_int, default=0, help="the run's seed (0 to 2**32 - 1)")
-    p.add_argument("-n", "--n-timesteps", type=positive_int, default=None,
-                   help=f"env steps to train (default: the conf file's n_timesteps, else {DEFAULT_TIMESTEPS:,})")
-    p.add_argument("--hyperparams", nargs="+", action=StoreDict, default={}, metavar="KEY:VALUE",
-                   help="constructor arguments (learning_rate:0.0005 ...) and n_envs:N; override the conf file")
+    p.add_argument(
+        "-n",
+        "--n-timesteps",
+        type=positive_int,
+        default=None,
+        help=f"env steps to train (default: the conf file's n_timesteps, else {DEFAULT_TIMESTEPS:,})",
+    )
+    p.add_argument(
+        "--hyperparams",
+        nargs="+",
+        action=StoreDict,
+        default={},
+        metavar="KEY:VALUE",
+        help="constructor arguments (learning_rate:0.0005 ...) and n_envs:N; override the conf file",
+    )
     p.add_argument("-conf", "--conf-file", type=Path, default=None, help="a YAML or JSON file of hyperparameters")
     p.add_argument("--eval-freq", type=positive_int, default=20_000, help="env steps between curve points")
     p.add_argument("--eval-episodes", type=positive_int, default=32, help="greedy episodes per curve point")
-    p.add_argument("--final-episodes", type=positive_int, default=100,
-                   help='greedy episodes of the final evaluation, on "train" and on "test" contexts')
+    p.add_argument(
+        "--final-episodes",
+        type=positive_int,
+        default=100,
+        help='greedy episodes of the final evaluation, on "train" and on "test" contexts',
+    )
     p.add_argument("--save-freq", type=positive_int, default=50_000, help="env steps between checkpoints")
     p.add_argument("-tb", "--tensorboard-log", default=None, help="tensorboard folder")
     p.add_argument("-f", "--log-folder", type=Path, default=Path("logs"), help="where runs and results go")
@@ -95,6 +116,7 @@ def spec_from_args(args: argparse.Namespace) -> RunSpec:
                        final_episodes=args.final_episodes, checkpoint_every=args.save_freq, cell=args.name,
                        group=args.group)  # fmt: skip
     except (TypeError, ValueError) as err:
+
         def source(key: str) -> str:  # where a run setting came from: --hyperparams overrides the conf file
             return "--hyperparams" if key in cli_run else conf_option
 

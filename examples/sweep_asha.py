@@ -31,8 +31,18 @@ def main() -> None:
     parser.add_argument("--log-folder", type=Path, default=Path("sweeps/asha"))
     args = parser.parse_args()
     every = max(args.steps // 8, 1)  # eight curve points: ASHA's rungs fall on them
-    base = RunSpec(args.algo, args.env, seed=0, budget=args.steps, n_envs=args.n_envs, eval_every=every,
-                   eval_episodes=16, final_episodes=32, checkpoint_every=args.steps // 2 or 1, group="asha")
+    base = RunSpec(
+        args.algo,
+        args.env,
+        seed=0,
+        budget=args.steps,
+        n_envs=args.n_envs,
+        eval_every=every,
+        eval_episodes=16,
+        final_episodes=32,
+        checkpoint_every=args.steps // 2 or 1,
+        group="asha",
+    )
     space = {
         "spec": base.to_dict(),
         "hparams": {"learning_rate": tune.loguniform(1e-4, 3e-3), "td_lambda": tune.choice([0.4, 0.6, 0.8])},
@@ -43,13 +53,19 @@ def main() -> None:
         tune.with_resources(trial, {"cpu": 1}),
         param_space=space,
         tune_config=tune.TuneConfig(metric="return_mean", mode="max", scheduler=asha, num_samples=args.samples),
-        run_config=tune.RunConfig(name="asha", storage_path=str((args.log_folder / "tune").resolve()),
-                                  callbacks=[record_writer(args.log_folder / "results")],
-                                  failure_config=tune.FailureConfig(max_failures=2), verbose=1),
+        run_config=tune.RunConfig(
+            name="asha",
+            storage_path=str((args.log_folder / "tune").resolve()),
+            callbacks=[record_writer(args.log_folder / "results")],
+            failure_config=tune.FailureConfig(max_failures=2),
+            verbose=1,
+        ),
     )
     best = tuner.fit().get_best_result(metric="return_mean", mode="max", scope="last")
-    print(f"best: {best.config['hparams']} return_mean {best.metrics['return_mean']:.3f} at {best.metrics['steps']} "
-          f"steps; result files of the trials that finished: {args.log_folder / 'results'}")
+    print(
+        f"best: {best.config['hparams']} return_mean {best.metrics['return_mean']:.3f} at {best.metrics['steps']} "
+        f"steps; result files of the trials that finished: {args.log_folder / 'results'}"
+    )
 
 
 if __name__ == "__main__":

@@ -156,8 +156,7 @@ class ValueDecomposition(BaseMARLAlgorithm):
         unread = sorted(set(self.policy_kwargs) - read)
         if unread:
             raise ValueError(
-                f"policy_kwargs has key(s) {unread} that {self._configuration()} does not read; "
-                f"it reads {sorted(read)}"
+                f"policy_kwargs has key(s) {unread} that {self._configuration()} does not read; it reads {sorted(read)}"
             )
 
     def _configuration(self) -> str:

@@ -230,9 +230,7 @@ class OnPolicyAlgorithm(BaseMARLAlgorithm):
         start = torch.as_tensor(runner.episode_start, device=self.device)
         self._hidden = self._hidden.masked_fill(start[:, None, None], 0.0)
         self._last = self._last.masked_fill(start[:, None], -1)
-        actions, self._hidden = self._policy_actions(
-            runner.obs, self._hidden, self._last, True, self.exploration_rate
-        )
+        actions, self._hidden = self._policy_actions(runner.obs, self._hidden, self._last, True, self.exploration_rate)
         self._last = torch.as_tensor(actions, device=self.device)
         episodes, infos = runner.step(actions)
         self.num_timesteps += runner.num_envs

@@ -62,9 +62,7 @@ class RoleNetworks(nn.Module):
     :param var_floor: the least variance of both Gaussians (authors: 0.002).
     """
 
-    def __init__(
-        self, input_dim: int, rnn_hidden_dim: int, latent_dim: int, hidden_dim: int, var_floor: float
-    ) -> None:
+    def __init__(self, input_dim: int, rnn_hidden_dim: int, latent_dim: int, hidden_dim: int, var_floor: float) -> None:
         super().__init__()
         self.latent_dim = latent_dim
         self.encoder = DiagonalGaussian(input_dim, latent_dim, hidden_dim, var_floor)

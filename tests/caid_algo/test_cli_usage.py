@@ -83,10 +83,35 @@ def test_the_help_example_and_caid_with_base_hyperparameters_build() -> None:
     from caid_algo.train import build_parser, spec_from_args
 
     parser = build_parser()
-    for argv in (["--algo", "QMIX", "--env", "balance", "--env-kwargs", "permute_agents:True", "--hyperparams",
-                  "learning_rate:0.0005", "n_envs:1", "--eval-freq", "20000", "--save-freq", "50000"],
-                 ["--algo", "CAID", "--env", "balance", "--hyperparams", "batch_size:4", "buffer_size:32",
-                  "learning_rate:0.0005", "mixer:vdn", "policy_kwargs:{\"caid_d_model\":8,\"caid_n_heads\":2}"]):
+    for argv in (
+        [
+            "--algo",
+            "QMIX",
+            "--env",
+            "balance",
+            "--env-kwargs",
+            "permute_agents:True",
+            "--hyperparams",
+            "learning_rate:0.0005",
+            "n_envs:1",
+            "--eval-freq",
+            "20000",
+            "--save-freq",
+            "50000",
+        ],
+        [
+            "--algo",
+            "CAID",
+            "--env",
+            "balance",
+            "--hyperparams",
+            "batch_size:4",
+            "buffer_size:32",
+            "learning_rate:0.0005",
+            "mixer:vdn",
+            'policy_kwargs:{"caid_d_model":8,"caid_n_heads":2}',
+        ],
+    ):
         spec = spec_from_args(parser.parse_args(argv))
         check_buildable(spec)  # the model takes them
     assert spec.algo_kwargs["batch_size"] == 4 and spec.algo_kwargs["mixer"] == "vdn"
@@ -101,7 +126,11 @@ def test_the_sweep_takes_every_constructor_argument_too() -> None:
     specs = specs_from_args(args)
     assert len(specs) == 8 and {s.algo for s in specs} == {"CAID"}
     assert {(s.algo_kwargs["learning_rate"], s.algo_kwargs["contextual_state"]) for s in specs} == {
-        (0.001, True), (0.001, False), (0.0005, True), (0.0005, False)}
+        (0.001, True),
+        (0.001, False),
+        (0.0005, True),
+        (0.0005, False),
+    }
     assert all(s.algo_kwargs["batch_size"] == 4 for s in specs)
 
 

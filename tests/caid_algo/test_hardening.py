@@ -245,8 +245,11 @@ BAD_ARGUMENTS = [
     ({"learning_rate": float("nan")}, ValueError, "learning_rate must be a finite number > 0, got nan"),
     ({"gamma": "0.9"}, TypeError, "gamma must be a finite number in"),
     ({"obs_agent_id": "no"}, TypeError, "obs_agent_id must be True or False, got 'no'"),
-    ({"policy_kwargs": {"rnn_hiden_dim": 8}}, ValueError,
-     r"unknown key\(s\) \['rnn_hiden_dim'\] \('rnn_hiden_dim': did you mean 'rnn_hidden_dim'\?\); valid keys: "),
+    (
+        {"policy_kwargs": {"rnn_hiden_dim": 8}},
+        ValueError,
+        r"unknown key\(s\) \['rnn_hiden_dim'\] \('rnn_hiden_dim': did you mean 'rnn_hidden_dim'\?\); valid keys: ",
+    ),
     ({"policy_kwargs": {"rnn_hidden_dim": 0}}, ValueError, r"policy_kwargs\['rnn_hidden_dim'\] must be"),
     ({"policy_kwargs": {"caid_d_model": 30}}, ValueError, "caid_d_model=30 must be a multiple of caid_n_heads=4"),
     ({"seed": -1}, ValueError, r"seed must be an integer in \[0, 4294967295\], got -1"),

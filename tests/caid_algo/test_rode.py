@@ -191,8 +191,9 @@ def test_clustering_once_after_the_start_then_frozen_representations():
     torch.testing.assert_close(model.agent.selector.role_latent, spaces @ z / spaces.sum(-1, keepdim=True))
     torch.testing.assert_close(z, model.online["action_model"]().detach())
     target = model.target["agent"]
-    assert torch.equal(target.policies.spaces, spaces) and torch.equal(target.selector.role_latent,
-                                                                        model.agent.selector.role_latent)
+    assert torch.equal(target.policies.spaces, spaces) and torch.equal(
+        target.selector.role_latent, model.agent.selector.role_latent
+    )
     # the exploration anneal restarted at the clustering (the authors' epsilon reset)
     since = model.num_timesteps - int(model.agent.clustered_at)
     assert model.exploration_rate == pytest.approx(1.0 - 0.95 * since / 50_000)

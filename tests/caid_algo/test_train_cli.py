@@ -54,9 +54,32 @@ def test_resume_after_an_interruption_equals_the_uninterrupted_run(tmp_path: Pat
     assert same_parameters(tmp_path / "a" / spec.name / "final.zip", tmp_path / "b" / spec.name / "final.zip")
     on_disk = json.loads((tmp_path / "results_b" / f"{spec.name}.json").read_text())
     assert on_disk == resumed
-    assert set(on_disk) == {"run", "cell", "task", "label", "algo", "seed", "budget", "env_id", "env_kwargs",
-                            "algo_kwargs", "metric", "group", "commit", "machine", "eval", "finished", "steps",
-                            "train_seconds", "resumes", "curve", "final_train", "final_test", "torch", "hparams"}
+    assert set(on_disk) == {
+        "run",
+        "cell",
+        "task",
+        "label",
+        "algo",
+        "seed",
+        "budget",
+        "env_id",
+        "env_kwargs",
+        "algo_kwargs",
+        "metric",
+        "group",
+        "commit",
+        "machine",
+        "eval",
+        "finished",
+        "steps",
+        "train_seconds",
+        "resumes",
+        "curve",
+        "final_train",
+        "final_test",
+        "torch",
+        "hparams",
+    }
     assert on_disk["run"] == "balance__qmix__s0" and on_disk["metric"] == "success_mean"
 
 
@@ -157,7 +180,11 @@ def test_conf_file_in_rl_zoo_layout(tmp_path: Path) -> None:
                                       "--hyperparams", "learning_rate:0.0005"])  # fmt: skip
     spec = spec_from_args(args)
     assert (spec.budget, spec.n_envs, spec.algo_kwargs, spec.env_kwargs) == (
-        4000, 2, {"learning_rate": 0.0005}, {"permute_agents": False})
+        4000,
+        2,
+        {"learning_rate": 0.0005},
+        {"permute_agents": False},
+    )
 
 
 def test_run_spec_checks_its_fields() -> None:
