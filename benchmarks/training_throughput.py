@@ -32,7 +32,7 @@ import time
 import torch
 
 import caid_algo
-from caid_algo.common.base import ValueDecomposition
+from caid_algo.common.off_policy import ValueDecomposition
 
 
 def timed_learn(model: ValueDecomposition, steps: int) -> tuple[float, int]:

@@ -6,7 +6,7 @@ from typing import ClassVar
 
 from torch import nn
 
-from caid_algo.common.base import ValueDecomposition
+from caid_algo.common.off_policy import ValueDecomposition
 from caid_algo.mixers import QMixer, QPLEXMixer, VDNMixer
 
 
@@ -16,7 +16,7 @@ class QMIX(ValueDecomposition):
     Shared GRU agent over (observation, last action, one-hot agent index), monotonic
     hypernetwork mixer over the state, TD(lambda) with double Q. Defaults: the CAID paper's
     Table 2 (:data:`caid_algo.common.defaults.TABLE2`). Parameters: see
-    :class:`~caid_algo.common.base.ValueDecomposition`.
+    :class:`~caid_algo.common.off_policy.ValueDecomposition`.
     """
 
     mixer_class: ClassVar[type[nn.Module]] = QMixer
@@ -26,7 +26,7 @@ class VDN(ValueDecomposition):
     """VDN (Sunehag et al., AAMAS 2018, arxiv.org/abs/1706.05296): ``Q_tot = sum_i Q_i``.
 
     Same agent, learner and defaults as :class:`QMIX`; parameters: see
-    :class:`~caid_algo.common.base.ValueDecomposition`.
+    :class:`~caid_algo.common.off_policy.ValueDecomposition`.
     """
 
     mixer_class: ClassVar[type[nn.Module]] = VDNMixer
@@ -38,7 +38,7 @@ class QPLEX(ValueDecomposition):
     Same agent, learner (double Q, TD(lambda)) and defaults as :class:`QMIX` (PyMARL2's
     ``qplex.yaml`` differs only in the mixer); the target uses the value part of the target
     mixer at the double-Q greedy actions, where the advantage part is zero. Parameters: see
-    :class:`~caid_algo.common.base.ValueDecomposition`.
+    :class:`~caid_algo.common.off_policy.ValueDecomposition`.
     """
 
     mixer_class: ClassVar[type[nn.Module]] = QPLEXMixer

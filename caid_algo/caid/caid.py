@@ -11,10 +11,10 @@ from caid_algo.caid.encoder import ContextualStateEncoder
 from caid_algo.caid.identity import AgentIdentityDecoder
 from caid_algo.caid.learner import IDENTITY_MODES, TARGET_IDENTITY_MODES, caid_regulate
 from caid_algo.caid.regulator import ActionRegulator
-from caid_algo.common.base import ValueDecomposition
 from caid_algo.common.buffer import EpisodeBatch
 from caid_algo.common.checks import check_bool, check_choice
 from caid_algo.common.defaults import TABLE2
+from caid_algo.common.off_policy import ValueDecomposition
 from caid_algo.common.runner import EnvLike
 from caid_algo.mixers import QMixer, QPLEXMixer, VDNMixer
 
@@ -30,7 +30,7 @@ class CAID(ValueDecomposition):
     Training defaults are Table 2 (:data:`caid_algo.common.defaults.TABLE2`); CAID's own
     widths (``caid_d_model``, ``caid_n_heads``, ``caid_n_layers`` in ``policy_kwargs``) are ours.
 
-    :param env: see :class:`~caid_algo.common.base.ValueDecomposition`.
+    :param env: see :class:`~caid_algo.common.off_policy.ValueDecomposition`.
     :param mixer: ``"qmix"``, ``"vdn"`` or ``"qplex"``.
     :param identities: ``"sampled"`` (the paper), ``"greedy"`` (w/o ST: argmax identities),
         ``"index"`` (fixed by agent index), ``"random"`` (a random permutation per episode) or
@@ -44,7 +44,7 @@ class CAID(ValueDecomposition):
         keeps the sampling noise out of the TD target). Only read with ``identities="sampled"``.
     :param obs_agent_id: append the one-hot agent index to the agent input (default True, as PyMARL2
         and the baselines, so that CAID's non-CAID settings equal QMIX's).
-    :param kwargs: the hyperparameters of :class:`~caid_algo.common.base.ValueDecomposition`.
+    :param kwargs: the hyperparameters of :class:`~caid_algo.common.off_policy.ValueDecomposition`.
     """
 
     mixer_aliases: ClassVar[dict[str, type[nn.Module]]] = {"qmix": QMixer, "vdn": VDNMixer, "qplex": QPLEXMixer}

@@ -4,8 +4,8 @@ It owns env wrapping (the joint dims, the task description), the device, seeding
 model's generator, SB3's logger and callbacks, the episode statistics, ``predict``,
 ``evaluate``, ``save`` and ``load``. A subclass builds its networks in :meth:`_setup_model`,
 acts in :meth:`_act` and trains in :meth:`_run`, the loop of :meth:`learn`: the off-policy value-decomposition loop is
-:class:`caid_algo.common.off_policy.ValueDecomposition` (re-exported here, where QMIX, VDN,
-QPLEX and CAID have always imported it from).
+:class:`caid_algo.common.off_policy.ValueDecomposition`, the on-policy one
+:class:`caid_algo.common.on_policy.OnPolicyAlgorithm`; this module knows neither.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import time
 from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -43,25 +43,10 @@ from caid_algo.common.rng_state import env_rng_states, set_env_rng_states
 from caid_algo.common.runner import EnvLike, EpisodeRunner, JointDims, check_joint_spaces, make_vector_env
 from caid_algo.common.task_info import describe_env
 
-if TYPE_CHECKING:
-    from caid_algo.common.off_policy import ValueDecomposition, unroll
-
-__all__ = ["BaseMARLAlgorithm", "ValueDecomposition", "env_rng_states", "set_env_rng_states", "unroll"]
+__all__ = ["BaseMARLAlgorithm", "env_rng_states", "set_env_rng_states"]
 
 SelfAlgo = TypeVar("SelfAlgo", bound="BaseMARLAlgorithm")
 RecurrentState = tuple[NDArray[np.float32], NDArray[np.int64]]
-
-
-def __getattr__(name: str) -> Any:
-    """``ValueDecomposition`` and ``unroll`` from :mod:`caid_algo.common.off_policy`, which imports this module.
-
-    Lazy, so that either module may be imported first.
-    """
-    if name in ("ValueDecomposition", "unroll"):
-        from caid_algo.common import off_policy
-
-        return getattr(off_policy, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class BaseMARLAlgorithm(ABC):

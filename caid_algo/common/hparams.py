@@ -38,7 +38,7 @@ def check_policy_kwargs(policy_kwargs: Any) -> dict[str, int]:
 def check_hparams(hp: dict[str, Any]) -> dict[str, Any]:
     """The base constructor's arguments, as plain Python values (so that ``save`` can write them as JSON).
 
-    :param hp: the arguments by name (those of :class:`~caid_algo.common.base.ValueDecomposition`).
+    :param hp: the arguments by name (those of :class:`~caid_algo.common.off_policy.ValueDecomposition`).
     :return: the same, ints as ``int``, numbers as ``float``, paths as ``str``.
     :raises TypeError: for a value of the wrong kind (a float step count, a string flag).
     :raises ValueError: for a value out of range (``batch_size=0``, ``exploration_initial_eps=5``, NaN).

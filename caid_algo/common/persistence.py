@@ -18,7 +18,6 @@ import stable_baselines3
 import torch
 from pettingzoo import ParallelEnv
 
-import caid_algo
 from caid_algo.common.checks import check_bool, check_optional_int
 from caid_algo.common.files import ModelFileError, atomic_write, write_zip
 from caid_algo.common.model_file import model_members, read_model
@@ -34,6 +33,7 @@ from caid_algo.common.rng_state import (
 )
 from caid_algo.common.runner import EnvLike, JointDims
 from caid_algo.common.task_info import task_differences
+from caid_algo.version import __version__
 
 if TYPE_CHECKING:
     from caid_algo.common.base import BaseMARLAlgorithm
@@ -49,7 +49,7 @@ def save_model(model: BaseMARLAlgorithm, path: str) -> None:
         "env": model.env_description,
         "resume": {"at_boundary": runner is not None and bool(runner._resetting.all()),
                    "n_envs": model.env.num_envs if model.env is not None else model.n_envs},
-        "versions": {"caid_algo": caid_algo.__version__, "torch": torch.__version__,
+        "versions": {"caid_algo": __version__, "torch": torch.__version__,
                      "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__},
     }  # fmt: skip
     rng_states = {

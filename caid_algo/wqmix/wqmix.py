@@ -14,9 +14,9 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
-from caid_algo.common.base import ValueDecomposition, unroll
 from caid_algo.common.buffer import EpisodeBatch
 from caid_algo.common.checks import check_int, check_real
+from caid_algo.common.off_policy import ValueDecomposition, unroll
 from caid_algo.common.runner import EnvLike
 from caid_algo.common.targets import td_lambda_targets
 from caid_algo.mixers import QMixer
@@ -56,13 +56,13 @@ class WeightedQMIX(ValueDecomposition):
     copies and are saved with the model (``online``/``target`` entries ``central_agent``, ``central_mixer``).
     The :meth:`_regulate` hook is not read: Weighted QMIX runs on QMIX's mixer alone.
 
-    :param env: see :class:`~caid_algo.common.base.ValueDecomposition`.
+    :param env: see :class:`~caid_algo.common.off_policy.ValueDecomposition`.
     :param alpha: the weight of the transitions the weighting deems not optimal, in (0, 1] (1: unweighted QMIX
         trained towards ``Q*``'s targets). Default :data:`ALPHA`, the authors' 0.1.
     :param central_mixing_embed_dim: hidden width of the central mixer (authors: 256).
     :param central_action_embed: outputs per action of the central agent (authors: 1).
     :param central_rnn_hidden_dim: GRU width of the central agent (authors: 64).
-    :param kwargs: the hyperparameters of :class:`~caid_algo.common.base.ValueDecomposition`.
+    :param kwargs: the hyperparameters of :class:`~caid_algo.common.off_policy.ValueDecomposition`.
     """
 
     mixer_class: ClassVar[type[nn.Module]] = QMixer
