@@ -11,7 +11,7 @@ curve on ``"train"`` contexts every ``--eval-freq`` steps, checkpoints every ``-
 and ends with ``--final-episodes`` greedy episodes on ``"train"`` and on ``"test"`` contexts.
 Where everything goes (printed at the start and the end)::
 
-    <log-folder>/<run>/step-N/         the newest checkpoint: model.zip, replay_buffer.pkl, progress.json
+    <log-folder>/<run>/step-N/         the newest checkpoint: model.zip, replay_buffer.zip, progress.json
     <log-folder>/<run>/final.zip       the final model (python -m caid_algo.evaluate reads it)
     <log-folder>/results/<run>.json    the result record (python benchmarks/study_report.py --results ...)
 

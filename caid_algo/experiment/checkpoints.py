@@ -3,11 +3,13 @@
 Layout (the study's since issue 10, kept so that its checkpoints still resume)::
 
     <root>/step-000050000/model.zip           # model.save
-    <root>/step-000050000/replay_buffer.pkl   # model.save_replay_buffer (plain arrays, no pickle despite the name)
+    <root>/step-000050000/replay_buffer.zip   # model.save_replay_buffer (a zip of .npy arrays, no pickle)
     <root>/step-000050000/progress.json       # {"curve", "train_seconds", "resumes", "next_eval"}
 
 A folder is written under a hidden temporary name and renamed into place only when whole, so a
 kill at any point leaves the previous checkpoint intact; then the older ones are deleted.
+Checkpoints written before the buffer file was named for its format hold ``replay_buffer.pkl``
+(the same zip of arrays); :func:`replay_file` finds either, so they still resume.
 """
 
 from __future__ import annotations
@@ -18,7 +20,16 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-MODEL, REPLAY, PROGRESS = "model.zip", "replay_buffer.pkl", "progress.json"
+MODEL, REPLAY, PROGRESS = "model.zip", "replay_buffer.zip", "progress.json"
+#: the buffer file's name in checkpoints written before it was named for its format (the same content)
+LEGACY_REPLAY = "replay_buffer.pkl"
+
+
+def replay_file(folder: Path) -> Path:
+    """The replay buffer file of checkpoint ``folder``: ``replay_buffer.zip``, or an older checkpoint's ``.pkl``."""
+    current = folder / REPLAY
+    legacy = folder / LEGACY_REPLAY
+    return legacy if legacy.exists() and not current.exists() else current
 
 
 def new_progress() -> dict[str, Any]:

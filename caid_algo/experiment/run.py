@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from caid_algo.experiment.checkpoints import MODEL, PROGRESS, REPLAY, Checkpoints, new_progress
+from caid_algo.experiment.checkpoints import MODEL, PROGRESS, Checkpoints, new_progress, replay_file
 from caid_algo.experiment.record import machine, make_record, result_path, source_commit, write_json
 from caid_algo.experiment.spec import RANDOM, RunSpec
 
@@ -126,7 +126,7 @@ def _resume(spec: RunSpec, ckpts: Checkpoints, algo_cls: type, env: Any) -> tupl
             return None, progress
         model = algo_cls.load(str(newest / MODEL), env=env)
         if hasattr(model, "load_replay_buffer"):  # on-policy VMIX keeps no buffer
-            model.load_replay_buffer(str(newest / REPLAY))
+            model.load_replay_buffer(str(replay_file(newest)))
     except (OSError, ValueError, KeyError) as err:  # e.g. a checkpoint of an older model-file format
         print(f"{spec.name}: cannot resume from {newest} ({err}); deleting it and starting over", flush=True)
         shutil.rmtree(newest)

@@ -39,6 +39,19 @@ class StopAtFirstCheckpoint(RunHooks):
         raise KeyboardInterrupt
 
 
+def test_a_checkpoint_with_the_old_buffer_name_still_resumes(tmp_path: Path) -> None:
+    """Checkpoints written before the buffer file was named for its format hold replay_buffer.pkl."""
+    spec = tiny_spec()
+    whole = execute(spec, tmp_path / "results_a", tmp_path / "a")
+    with pytest.raises(KeyboardInterrupt):
+        execute(spec, tmp_path / "results_b", tmp_path / "b", hooks=StopAtFirstCheckpoint())
+    newest = Checkpoints(tmp_path / "b" / spec.name).newest()
+    (newest / "replay_buffer.zip").rename(newest / "replay_buffer.pkl")
+    resumed = execute(spec, tmp_path / "results_b", tmp_path / "b")
+    assert resumed["resumes"] == 1, "resumed from the old checkpoint, not started over"
+    assert {k: resumed[k] for k in OUTCOME} == {k: whole[k] for k in OUTCOME}
+
+
 def test_resume_after_an_interruption_equals_the_uninterrupted_run(tmp_path: Path) -> None:
     spec = tiny_spec()
     whole = execute(spec, tmp_path / "results_a", tmp_path / "a")
@@ -46,7 +59,7 @@ def test_resume_after_an_interruption_equals_the_uninterrupted_run(tmp_path: Pat
         execute(spec, tmp_path / "results_b", tmp_path / "b", hooks=StopAtFirstCheckpoint())
     assert not (tmp_path / "results_b").exists()
     newest = Checkpoints(tmp_path / "b" / spec.name).newest()
-    assert newest is not None and {p.name for p in newest.iterdir()} == {"model.zip", "replay_buffer.pkl",
+    assert newest is not None and {p.name for p in newest.iterdir()} == {"model.zip", "replay_buffer.zip",
                                                                          "progress.json"}  # fmt: skip
     resumed = execute(spec, tmp_path / "results_b", tmp_path / "b")
     assert resumed["resumes"] == 1 and whole["resumes"] == 0
