@@ -27,9 +27,10 @@ from numba import njit, prange, types
 from numba.extending import intrinsic, overload
 from torch.nn import functional as F
 
-from cmarl_envs.core.cache import notify_first_compile
+from cmarl_envs.core.cache import key_numba_cache_by_content, notify_first_compile
 
 # compiled on first use: ~16 s on 2 cores with no cache, then loaded from NUMBA_CACHE_DIR
+key_numba_cache_by_content()  # a copy of the same source loads the same compiled code
 notify_first_compile(__name__, "CAID's attention kernel", "about 15-20 s on 2 cores")
 
 #: batch chunks of one kernel call, shared among numba's threads

@@ -8,7 +8,8 @@ The folder is ``$CMARL_CACHE`` when that is set, else ``$XDG_CACHE_HOME/cmarl``,
 - ``numba/``: numba's compiled cache of the skirmish kernels and of CAID's attention kernel.
   Importing :mod:`cmarl_envs` sets ``NUMBA_CACHE_DIR`` to this folder unless you have set it
   yourself, so the compiled code lands in your cache instead of beside the sources in
-  site-packages (which may be read-only or shared).
+  site-packages (which may be read-only or shared). Our kernels are filed under ``numba/by-content/``
+  by their source's SHA-256 (:func:`key_numba_cache_by_content`), so copies of the same source share them.
 
 Files are written with the ordinary mode that your umask gives (``0644`` or ``0664``), not the
 ``0600`` of :func:`tempfile.mkstemp`, so a cache shared through ``CMARL_CACHE`` is readable by the
@@ -25,6 +26,7 @@ it can be silenced by its class::
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import sys
 import tempfile
@@ -36,6 +38,7 @@ __all__ = [
     "CompilationNotice",
     "cache_dir",
     "configure_numba_cache",
+    "key_numba_cache_by_content",
     "notify_first_compile",
     "share_mode",
     "write_text_atomic",
@@ -75,6 +78,60 @@ def configure_numba_cache() -> None:
         from numba.core import config
 
         config.reload_config()
+
+
+#: packages whose numba functions are cached by the content of their source file (key_numba_cache_by_content)
+_CONTENT_KEYED_PACKAGES = ("cmarl_envs", "caid_algo")
+
+
+def _content_keyed(py_file: str) -> bool:
+    return any(part in _CONTENT_KEYED_PACKAGES for part in Path(py_file).resolve().parent.parts)
+
+
+def key_numba_cache_by_content() -> None:
+    """Key numba's cache of our kernels by their source file's content, not its path and time.
+
+    numba files a ``cache=True`` function under a folder named for its source file's absolute path
+    and checks the file's modification time, so every copy of the same source (a second clone, a
+    reinstalled wheel, the study's ``--snapshot`` runs) compiled the kernels again, 15-30 s each. The
+    locator registered here (first in numba's list, for files of :data:`_CONTENT_KEYED_PACKAGES` only)
+    files them under ``<NUMBA_CACHE_DIR>/by-content/<file>-<sha256 of its bytes>`` and stamps them with
+    that digest, so identical sources share one entry and an edited file gets a new one. The modules
+    with ``cache=True`` kernels call this before defining them. Where numba's cache internals differ
+    (it is not public API), numba's own locators are left alone.
+    """
+    try:
+        from numba.core import caching, config
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return
+    impl = getattr(caching, "CacheImpl", None)
+    base = getattr(caching, "UserProvidedCacheLocator", None)
+    if impl is None or base is None or not isinstance(getattr(impl, "_locator_classes", None), list):
+        return
+    if any(getattr(cls, "_cmarl_content_keyed", False) for cls in impl._locator_classes):
+        return
+
+    class ContentKeyedLocator(base):  # type: ignore[misc, valid-type]
+        _cmarl_content_keyed = True
+
+        def __init__(self, py_func: Any, py_file: str) -> None:
+            self._py_file = py_file
+            self._lineno = py_func.__code__.co_firstlineno
+            with open(py_file, "rb") as f:
+                self._digest = hashlib.sha256(f.read()).hexdigest()
+            name = f"{Path(py_file).stem}-{self._digest[:16]}"
+            self._cache_path = os.path.join(config.CACHE_DIR, "by-content", name)
+
+        def get_source_stamp(self) -> str:
+            return self._digest
+
+        @classmethod
+        def from_function(cls, py_func: Any, py_file: str) -> Any:
+            if not _content_keyed(py_file):
+                return None
+            return super().from_function(py_func, py_file)
+
+    impl._locator_classes.insert(0, ContentKeyedLocator)
 
 
 def _umask() -> int:

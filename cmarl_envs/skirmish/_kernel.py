@@ -20,9 +20,10 @@ import math
 import numba
 import numpy as np
 
-from cmarl_envs.core.cache import notify_first_compile
+from cmarl_envs.core.cache import key_numba_cache_by_content, notify_first_compile
 
 # compiled on first use: ~16-27 s on 2 cores with no cache, then loaded from NUMBA_CACHE_DIR
+key_numba_cache_by_content()  # a copy of the same source loads the same compiled code
 notify_first_compile(__name__, "the skirmish kernels", "about 15-30 s on 2 cores")
 
 #: columns of the ``[9, len(COLUMNS)]`` type table, one per :class:`~cmarl_envs.skirmish.units.UnitType` field.
