@@ -77,8 +77,8 @@ def counts(city: str) -> dict:
             "edges": len(edges), "lanes": sum(len(list(e.iter("lane"))) for e in edges),
             "controlled_links": sum(len(s.links) for s in net.signals),
             "greens": sorted({len(s.greens) for s in net.signals}),
+            # every route connected: convert_cityflow refuses a flow whose route is not
             "vehicles": len(scenario.demand.depart), "distinct_routes": int(len(set(scenario.demand.route))),
-            "connected_routes": int(len(set(scenario.demand.route))),
         },
     }  # fmt: skip
 

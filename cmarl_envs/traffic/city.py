@@ -141,10 +141,8 @@ class TrafficCityTask(TrafficGridTask):
         min_green: int = 5,
         **kwargs: Any,
     ) -> None:
-        for key in ("rows", "cols", "block_length", "lanes", "turn_lanes", "turn_lane_length"):
-            if key in kwargs:
-                raise TypeError(f"{key}= is not an argument of a CityFlow city (the dataset is its network and demand)")
-        for key in ("net_file", "route_file"):
+        grid_only = ("rows", "cols", "block_length", "lanes", "turn_lanes", "turn_lane_length", "net_file")
+        for key in (*grid_only, "route_file"):
             if key in kwargs:
                 raise TypeError(f"{key}= is not an argument of a CityFlow city (the dataset is its network and demand)")
         #: the city the task name stands for (``None`` for ``traffic_cityflow``, which defaults to Jinan)
