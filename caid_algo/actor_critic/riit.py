@@ -14,12 +14,11 @@ from caid_algo.actor_critic.networks import AgentCritic
 from caid_algo.common.agent import RNNAgent, build_inputs, input_dim
 from caid_algo.common.buffer import Episode, EpisodeBatch, EpisodeReplayBuffer, stack_episodes
 from caid_algo.common.categorical import masked_log_softmax, masked_softmax
-from caid_algo.common.checks import check_int, check_path, check_real
+from caid_algo.common.checks import check_int, check_real
 from caid_algo.common.defaults import TABLE2
-from caid_algo.common.files import atomic_write
 from caid_algo.common.off_policy import unroll
 from caid_algo.common.on_policy import OnPolicyAlgorithm, check_loop_hparams, check_sizes
-from caid_algo.common.replay_file import read_buffer, write_buffer
+from caid_algo.common.replay_file import ReplayBufferFiles
 from caid_algo.common.runner import EnvLike, JointDims
 from caid_algo.mixers import QMixer
 
@@ -32,7 +31,7 @@ def latest_episodes(buffer: EpisodeReplayBuffer, k: int, device: torch.device | 
     return stack_episodes([buffer.episodes[(buffer.pos - k + i) % size] for i in range(k)], device)
 
 
-class RIIT(OnPolicyAlgorithm):
+class RIIT(ReplayBufferFiles, OnPolicyAlgorithm):
     """RIIT (Hu et al., "Rethinking the implementation tricks and monotonicity constraint in cooperative MARL",
     arxiv.org/abs/2102.03479) as PyMARL2 defines it (``riit.yaml``: ``fmac_learner``, run ``on_off``).
 
@@ -225,21 +224,3 @@ class RIIT(OnPolicyAlgorithm):
         grad_norm = nn.utils.clip_grad_norm_(list(self.agent.parameters()), self.max_grad_norm)
         self.optimizer.step()
         return {"actor_loss": loss.item(), "actor_grad_norm": float(grad_norm), **stats}
-
-    # ------------------------------------------------------------------ replay buffer
-    def save_replay_buffer(self, path: str) -> None:
-        """Write the replay buffer's episodes, ring position and sampling generator as plain arrays, atomically.
-
-        The format: :mod:`caid_algo.common.replay_file` (``numpy.load(path, allow_pickle=False)`` reads it).
-        """
-        path = check_path("path", path)
-        atomic_write(path, lambda f: write_buffer(f, self.replay_buffer, self.dims))
-
-    def load_replay_buffer(self, path: str) -> None:
-        """Restore what :meth:`save_replay_buffer` wrote; a file that fails any check leaves the buffer as it was.
-
-        :raises FileNotFoundError: if there is no file.
-        :raises caid_algo.common.files.ModelFileError: if it is damaged, of another format, or does not fit
-            this model (spaces, ``buffer_size``).
-        """
-        read_buffer(check_path("path", path), self.replay_buffer, self.dims)

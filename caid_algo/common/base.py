@@ -38,7 +38,7 @@ from caid_algo.common.checks import (
     check_path,
 )
 from caid_algo.common.inputs import observation_batch, recurrent_state
-from caid_algo.common.persistence import load_model, save_model
+from caid_algo.common.model_file import load_model, save_model
 from caid_algo.common.rng_state import env_rng_states, set_env_rng_states
 from caid_algo.common.runner import EnvLike, EpisodeRunner, JointDims, check_joint_spaces, make_vector_env
 from caid_algo.common.task_info import describe_env

@@ -27,11 +27,9 @@ from torch import nn
 from caid_algo.common.agent import RNNAgent, build_inputs, input_dim
 from caid_algo.common.base import BaseMARLAlgorithm
 from caid_algo.common.buffer import EpisodeBatch, EpisodeReplayBuffer
-from caid_algo.common.checks import check_path
 from caid_algo.common.defaults import TABLE2
-from caid_algo.common.files import atomic_write
 from caid_algo.common.hparams import check_hparams
-from caid_algo.common.replay_file import read_buffer, write_buffer
+from caid_algo.common.replay_file import ReplayBufferFiles
 from caid_algo.common.rng_state import set_env_rng_states
 from caid_algo.common.runner import EnvLike, EpisodeRunner, JointDims
 from caid_algo.common.targets import td_lambda_targets
@@ -69,7 +67,7 @@ def unroll(
     return torch.stack(qs, dim=1)  # [B, T + 1, n, A]
 
 
-class ValueDecomposition(BaseMARLAlgorithm):
+class ValueDecomposition(ReplayBufferFiles, BaseMARLAlgorithm):
     """Value decomposition with a shared GRU agent, trained on TD(lambda) with double Q (PyMARL2's ``nq_learner``).
 
     Defaults are the CAID paper's Table 2 (:data:`caid_algo.common.defaults.TABLE2`).
@@ -406,21 +404,3 @@ class ValueDecomposition(BaseMARLAlgorithm):
         lg.record("rollout/exploration_rate", self.exploration_rate)
         self._record_time(lg)
         lg.dump(step=self.num_timesteps)
-
-    # ------------------------------------------------------------------ replay buffer
-    def save_replay_buffer(self, path: str) -> None:
-        """Write the replay buffer's episodes, ring position and sampling generator as plain arrays, atomically.
-
-        The format: :mod:`caid_algo.common.replay_file` (``numpy.load(path, allow_pickle=False)`` reads it).
-        """
-        path = check_path("path", path)
-        atomic_write(path, lambda f: write_buffer(f, self.replay_buffer, self.dims))
-
-    def load_replay_buffer(self, path: str) -> None:
-        """Restore what :meth:`save_replay_buffer` wrote; a file that fails any check leaves the buffer as it was.
-
-        :raises FileNotFoundError: if there is no file.
-        :raises caid_algo.common.files.ModelFileError: if it is damaged, of another format, or does not fit
-            this model (spaces, ``buffer_size``).
-        """
-        read_buffer(check_path("path", path), self.replay_buffer, self.dims)

@@ -5,7 +5,8 @@ Members: ``meta.npy``, a 0-d string array holding JSON (``format``
 ``dims``, ``rng``: the sampling generator's state), and per stored episode ``i`` (in ring order)
 ``ep<i>.<field>.npy`` for each field of :class:`~caid_algo.common.buffer.Episode`. One member
 per episode array keeps ``save`` from copying the whole buffer into one array first.
-``numpy.load(path, allow_pickle=False)`` reads it too.
+``numpy.load(path, allow_pickle=False)`` reads it too. :class:`ReplayBufferFiles` gives a model
+``save_replay_buffer`` (written atomically) and ``load_replay_buffer``.
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from typing import IO, Any
 import numpy as np
 
 from caid_algo.common.buffer import Episode, EpisodeReplayBuffer
-from caid_algo.common.files import ModelFileError, ZipReader, npy_bytes, read_json, read_npy, write_member
+from caid_algo.common.checks import check_path
+from caid_algo.common.files import ModelFileError, ZipReader, atomic_write, npy_bytes, read_json, read_npy, write_member
 from caid_algo.common.rng_state import RNGStateError, bit_generator, to_json
 from caid_algo.common.runner import JointDims
 
@@ -34,6 +36,30 @@ _FIELDS: dict[str, tuple[np.dtype[Any], Any]] = {
     "rewards": (np.dtype(np.float32), lambda L, d: (L,)),
     "terminated": (np.dtype(np.bool_), lambda L, d: (L,)),
 }
+
+
+class ReplayBufferFiles:
+    """``save_replay_buffer`` and ``load_replay_buffer`` for a model that keeps ``replay_buffer`` and ``dims``."""
+
+    replay_buffer: EpisodeReplayBuffer
+    dims: JointDims
+
+    def save_replay_buffer(self, path: str) -> None:
+        """Write the replay buffer's episodes, ring position and sampling generator as plain arrays, atomically.
+
+        The format: :mod:`caid_algo.common.replay_file` (``numpy.load(path, allow_pickle=False)`` reads it).
+        """
+        path = check_path("path", path)
+        atomic_write(path, lambda f: write_buffer(f, self.replay_buffer, self.dims))
+
+    def load_replay_buffer(self, path: str) -> None:
+        """Restore what :meth:`save_replay_buffer` wrote; a file that fails any check leaves the buffer as it was.
+
+        :raises FileNotFoundError: if there is no file.
+        :raises caid_algo.common.files.ModelFileError: if it is damaged, of another format, or does not fit
+            this model (spaces, ``buffer_size``).
+        """
+        read_buffer(check_path("path", path), self.replay_buffer, self.dims)
 
 
 def write_buffer(f: IO[bytes], buffer: EpisodeReplayBuffer, dims: JointDims) -> None:
