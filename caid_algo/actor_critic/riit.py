@@ -16,8 +16,9 @@ from caid_algo.common.buffer import Episode, EpisodeBatch, EpisodeReplayBuffer, 
 from caid_algo.common.categorical import masked_log_softmax, masked_softmax
 from caid_algo.common.checks import check_int, check_real
 from caid_algo.common.defaults import TABLE2
+from caid_algo.common.hparams import check_hparams, check_sizes
 from caid_algo.common.off_policy import unroll
-from caid_algo.common.on_policy import OnPolicyAlgorithm, check_loop_hparams, check_sizes
+from caid_algo.common.on_policy import OnPolicyAlgorithm
 from caid_algo.common.replay_file import ReplayBufferFiles
 from caid_algo.common.runner import EnvLike, JointDims
 from caid_algo.mixers import QMixer
@@ -97,7 +98,7 @@ class RIIT(ReplayBufferFiles, OnPolicyAlgorithm):
         device: str | torch.device = "auto",
         _dims: JointDims | None = None,
     ) -> None:
-        hparams = check_loop_hparams({
+        hparams = check_hparams({
             "learning_rate": learning_rate, "critic_lr": critic_lr, "buffer_size": buffer_size,
             "batch_size": batch_size, "off_batch_size": off_batch_size, "learning_starts": learning_starts,
             "gamma": gamma, "td_lambda": td_lambda, "target_update_interval": target_update_interval,
@@ -106,7 +107,7 @@ class RIIT(ReplayBufferFiles, OnPolicyAlgorithm):
             "tensorboard_log": tensorboard_log, "verbose": verbose, "seed": seed,
         })  # fmt: skip
         hparams["critic_lr"] = check_real("critic_lr", critic_lr, low=0, low_open=True)
-        for name in ("buffer_size", "batch_size", "off_batch_size", "learning_starts", "target_update_interval"):
+        for name in ("off_batch_size", "learning_starts"):
             hparams[name] = check_int(name, hparams[name], low=1)
         for name in ("batch_size", "off_batch_size"):
             if hparams[name] > hparams["learning_starts"]:
@@ -117,7 +118,6 @@ class RIIT(ReplayBufferFiles, OnPolicyAlgorithm):
         if hparams["learning_starts"] > hparams["buffer_size"]:
             starts, size = hparams["learning_starts"], hparams["buffer_size"]
             raise ValueError(f"learning_starts {starts} exceeds buffer_size {size}")
-        hparams["td_lambda"] = check_real("td_lambda", td_lambda, low=0, high=1)
         hparams["entropy_coef"] = check_real("entropy_coef", entropy_coef, low=0)
         hparams["policy_kwargs"] = check_sizes(policy_kwargs, RIIT_SIZES)
         super().__init__(env, hparams, device, _dims)

@@ -13,10 +13,11 @@ from caid_algo.actor_critic.networks import PolicyValueAgent
 from caid_algo.common.agent import build_inputs, input_dim
 from caid_algo.common.buffer import Episode, stack_episodes
 from caid_algo.common.categorical import masked_log_softmax, masked_softmax
-from caid_algo.common.checks import check_choice, check_int, check_real
+from caid_algo.common.checks import check_choice, check_real
 from caid_algo.common.defaults import TABLE2
+from caid_algo.common.hparams import check_hparams, check_sizes
 from caid_algo.common.off_policy import unroll
-from caid_algo.common.on_policy import OnPolicyAlgorithm, check_loop_hparams, check_sizes
+from caid_algo.common.on_policy import OnPolicyAlgorithm
 from caid_algo.common.runner import EnvLike, JointDims
 from caid_algo.mixers import QMixer
 
@@ -80,7 +81,7 @@ class VMIX(OnPolicyAlgorithm):
         device: str | torch.device = "auto",
         _dims: JointDims | None = None,
     ) -> None:
-        hparams = check_loop_hparams({
+        hparams = check_hparams({
             "learning_rate": learning_rate, "gamma": gamma, "td_lambda": td_lambda, "vf_coef": vf_coef,
             "ent_coef": ent_coef, "max_grad_norm": max_grad_norm, "exploration_initial_eps": exploration_initial_eps,
             "exploration_final_eps": exploration_final_eps, "exploration_steps": exploration_steps,
@@ -88,11 +89,8 @@ class VMIX(OnPolicyAlgorithm):
             "obs_agent_id": obs_agent_id, "policy_kwargs": policy_kwargs, "tensorboard_log": tensorboard_log,
             "verbose": verbose, "seed": seed,
         })  # fmt: skip
-        for name in ("td_lambda", "exploration_initial_eps", "exploration_final_eps"):
-            hparams[name] = check_real(name, hparams[name], low=0, high=1)
         for name in ("vf_coef", "ent_coef"):
             hparams[name] = check_real(name, hparams[name], low=0)
-        hparams["exploration_steps"] = check_int("exploration_steps", exploration_steps, low=0)
         hparams["optimizer"] = check_choice("optimizer", optimizer, ("rmsprop", "adam"))
         hparams["policy_kwargs"] = check_sizes(policy_kwargs, VMIX_SIZES)
         super().__init__(env, hparams, device, _dims)

@@ -1,7 +1,8 @@
 """``BaseMARLAlgorithm``: what every ``caid_algo`` algorithm shares, whatever its loop (SB3's ``BaseAlgorithm``).
 
 It owns env wrapping (the joint dims, the task description), the device, seeding and the
-model's generator, SB3's logger and callbacks, the episode statistics, ``predict``,
+model's generator, SB3's logger and callbacks, the episode statistics, the collection step both
+loops share (the runner, the agents' recurrent state, the exact resume), ``predict``,
 ``evaluate``, ``save`` and ``load``. A subclass builds its networks in :meth:`_setup_model`,
 acts in :meth:`_act` and trains in :meth:`_run`, the loop of :meth:`learn`: the off-policy value-decomposition loop is
 :class:`caid_algo.common.off_policy.ValueDecomposition`, the on-policy one
@@ -29,6 +30,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Conve
 from stable_baselines3.common.logger import Logger
 
 from caid_algo.common.agent import RNNAgent
+from caid_algo.common.buffer import Episode
 from caid_algo.common.checks import (
     check_bool,
     check_callback,
@@ -359,6 +361,92 @@ class BaseMARLAlgorithm(ABC):
         lg.record("time/fps", int((self.num_timesteps - self._start_steps) / elapsed))
         lg.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
         lg.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+
+    def _dump_logs(self) -> None:
+        """Write the logger's table: ``rollout/`` (with the exploration rate), ``time/`` and what was recorded."""
+        lg = self.logger
+        self._record_episode_stats(lg)
+        lg.record("rollout/exploration_rate", self.exploration_rate)
+        self._record_time(lg)
+        lg.dump(step=self.num_timesteps)
+
+    def _record_train(self, stats: dict[str, float]) -> None:
+        """``train/``: one update's statistics (averaged over the updates between two dumps) and the update count."""
+        for k, v in stats.items():
+            self.logger.record_mean(f"train/{k}", v)
+        self.logger.record("train/n_updates", self.n_updates, exclude="tensorboard")
+
+    # ------------------------------------------------------------------ collection (both loops)
+    def _start_collection(self, reset_num_timesteps: bool) -> None:
+        """On the first ``learn`` with this env: the runner, resumed at the saved episode boundary where the save
+        allows it (else reset with the seed), and the agents' recurrent state and last actions."""
+        if self.runner is not None:
+            return
+        self.runner = EpisodeRunner(self.env)
+        b, n = self.env.num_envs, self.dims.n_agents
+        resume, self._resume = self._resume, None
+        if resume is not None and resume["at_boundary"] and resume["n_envs"] == b and not reset_num_timesteps:
+            self._resume_at_boundary(resume)
+        else:
+            self.runner.reset(seed=self.seed)
+        self._hidden = self.agent.init_hidden(b, n)
+        self._last = torch.full((b, n), -1, dtype=torch.long, device=self.device)
+
+    def _resume_at_boundary(self, resume: dict[str, Any]) -> None:
+        """Continue a run saved when every env had just finished an episode, as if it had never stopped.
+
+        The unbroken run's next step is the NEXT_STEP autoreset: its actions are drawn (and
+        ignored) and the env resets without a seed, drawing from its own generators. Here the
+        env's generators get their saved states back, the draws of that step are made
+        (:meth:`_skip_step_draws`), the step is counted, and the env is reset without a seed.
+        """
+        set_env_rng_states(self.env, resume["env_rngs"])
+        self._skip_step_draws(self.env.num_envs)
+        self.num_timesteps += self.env.num_envs
+        self.runner.reset(seed=None)
+
+    def _skip_step_draws(self, n_envs: int) -> None:
+        """Make, and drop, the random draws of one collection step on ``n_envs`` envs (for the exact resume)."""
+        raise NotImplementedError(f"{type(self).__name__} does not say which draws a collection step makes")
+
+    def _collect_actions(
+        self, obs: dict[str, NDArray[Any]], hidden: torch.Tensor, last: torch.Tensor
+    ) -> tuple[NDArray[np.int64], torch.Tensor]:
+        """The actions the loop collects with: :meth:`_act` at the exploration rate (the on-policy loop samples)."""
+        return self._act(obs, hidden, last, self.exploration_rate)
+
+    def _step_envs(self) -> tuple[NDArray[np.int64], list[Episode], list[dict[str, Any]]]:
+        """One step of every env on :meth:`_collect_actions`, the agents' state cleared where an episode starts.
+
+        :return: the actions, the episodes that ended (their return and length kept for ``rollout/``), their infos.
+        """
+        runner = self.runner
+        start = torch.as_tensor(runner.episode_start, device=self.device)
+        self._hidden = self._hidden.masked_fill(start[:, None, None], 0.0)
+        self._last = self._last.masked_fill(start[:, None], -1)
+        actions, self._hidden = self._collect_actions(runner.obs, self._hidden, self._last)
+        self._last = torch.as_tensor(actions, device=self.device)
+        episodes, infos = runner.step(actions)
+        self.num_timesteps += runner.num_envs
+        for ep, info in zip(episodes, infos):
+            self.ep_info_buffer.append({"r": float(ep.rewards.sum()), "l": len(ep.rewards), **info})
+        return actions, episodes, infos
+
+    def _collect_until(self, total_timesteps: int, callback: BaseCallback, log_interval: int) -> bool:
+        """Collect steps (:meth:`_collect_step`) until ``total_timesteps``.
+
+        :return: whether it took a step and no callback stopped it (the loop may then finish what is in progress).
+        """
+        stepped = False
+        while self.num_timesteps < total_timesteps:
+            stepped = True
+            if not self._collect_step(callback, log_interval):
+                return False
+        return stepped
+
+    def _collect_step(self, callback: BaseCallback, log_interval: int) -> bool:
+        """One step of the loop's collection (and its updates); False when a callback stops training."""
+        raise NotImplementedError(f"{type(self).__name__} does not say how it collects")
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str) -> None:

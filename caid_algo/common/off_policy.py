@@ -28,10 +28,9 @@ from caid_algo.common.agent import RNNAgent, build_inputs, input_dim
 from caid_algo.common.base import BaseMARLAlgorithm
 from caid_algo.common.buffer import EpisodeBatch, EpisodeReplayBuffer
 from caid_algo.common.defaults import TABLE2
-from caid_algo.common.hparams import check_hparams
+from caid_algo.common.hparams import check_hparams, check_policy_kwargs
 from caid_algo.common.replay_file import ReplayBufferFiles
-from caid_algo.common.rng_state import set_env_rng_states
-from caid_algo.common.runner import EnvLike, EpisodeRunner, JointDims
+from caid_algo.common.runner import EnvLike, JointDims
 from caid_algo.common.targets import td_lambda_targets
 
 __all__ = ["ValueDecomposition", "unroll"]
@@ -135,6 +134,9 @@ class ValueDecomposition(ReplayBufferFiles, BaseMARLAlgorithm):
             "obs_agent_id": obs_agent_id, "policy_kwargs": policy_kwargs, "tensorboard_log": tensorboard_log,
             "verbose": verbose, "seed": seed,
         })  # fmt: skip
+        if hparams["batch_size"] > hparams["buffer_size"]:
+            raise ValueError(f"batch_size {hparams['batch_size']} exceeds buffer_size {hparams['buffer_size']}")
+        hparams["policy_kwargs"] = check_policy_kwargs(policy_kwargs)
         super().__init__(env, hparams, device, _dims)
         # the n_envs asked for, not the env's count (a single env instance runs 1)
         self.train_every_episodes = self.train_every_episodes or self.hparams["n_envs"]
@@ -313,59 +315,25 @@ class ValueDecomposition(ReplayBufferFiles, BaseMARLAlgorithm):
 
         See the class docstring for where ``learn`` stops and how a save after it resumes.
         """
-        if self.runner is None:
-            self.runner = EpisodeRunner(self.env)
-            b, n = self.env.num_envs, self.dims.n_agents
-            resume, self._resume = self._resume, None
-            if resume is not None and resume["at_boundary"] and resume["n_envs"] == b and not reset_num_timesteps:
-                self._resume_at_boundary(resume)
-            else:
-                self.runner.reset(seed=self.seed)
-            self._hidden = self.agent.init_hidden(b, n)
-            self._last = torch.full((b, n), -1, dtype=torch.long, device=self.device)
+        self._start_collection(reset_num_timesteps)
         callback.on_rollout_start()
-        stepped = stopped = False
-        while self.num_timesteps < total_timesteps:
-            stepped = True
-            if not self._collect_step(callback, log_interval):
-                stopped = True
-                break
         # one env: finish the episode in progress (as PyMARL's runner, which collects whole episodes), so that
         # learn ends at an episode boundary, where save/load resumes exactly; num_timesteps overshoots by < L + 1
-        if stepped and not stopped and self.env.num_envs == 1:
+        if self._collect_until(total_timesteps, callback, log_interval) and self.env.num_envs == 1:
             while not self.runner._resetting.all():
                 if not self._collect_step(callback, log_interval):
                     break
         callback.on_rollout_end()
 
-    def _resume_at_boundary(self, resume: dict[str, Any]) -> None:
-        """Continue a run saved when every env had just finished an episode, as if it had never stopped.
-
-        The unbroken run's next step is the NEXT_STEP autoreset: its actions are drawn (and
-        ignored) and the env resets without a seed, drawing from its own generators. Here the
-        env's generators get their saved states back, the exploration draws of that step are
-        made, the step is counted, and the env is reset without a seed.
-        """
-        set_env_rng_states(self.env, resume["env_rngs"])
-        b, n, a = self.env.num_envs, self.dims.n_agents, self.dims.n_actions
+    def _skip_step_draws(self, n_envs: int) -> None:
         if self.exploration_rate > 0:  # the draws _act makes
-            self.rng.random((b, n, a))
-            self.rng.random((b, n))
-        self.num_timesteps += b
-        self.runner.reset(seed=None)
+            self.rng.random((n_envs, self.dims.n_agents, self.dims.n_actions))
+            self.rng.random((n_envs, self.dims.n_agents))
 
     def _collect_step(self, callback: BaseCallback, log_interval: int) -> bool:
-        runner = self.runner
-        start = torch.as_tensor(runner.episode_start, device=self.device)
-        self._hidden = self._hidden.masked_fill(start[:, None, None], 0.0)
-        self._last = self._last.masked_fill(start[:, None], -1)
-        actions, self._hidden = self._act(runner.obs, self._hidden, self._last, self.exploration_rate)
-        self._last = torch.as_tensor(actions, device=self.device)
-        episodes, infos = runner.step(actions)
-        self.num_timesteps += runner.num_envs
-        for ep, info in zip(episodes, infos):
+        actions, episodes, infos = self._step_envs()
+        for ep in episodes:
             self.replay_buffer.add(ep)
-            self.ep_info_buffer.append({"r": float(ep.rewards.sum()), "l": len(ep.rewards), **info})
         callback.update_locals(locals())
         if not callback.on_step():
             return False
@@ -376,9 +344,7 @@ class ValueDecomposition(ReplayBufferFiles, BaseMARLAlgorithm):
                 self.batch_size
             ):
                 self._episodes_since_train = 0
-                for k, v in self.train().items():
-                    self.logger.record_mean(f"train/{k}", v)
-                self.logger.record("train/n_updates", self.n_updates, exclude="tensorboard")
+                self._record_train(self.train())
             if self.n_episodes - self._last_target_episode >= self.target_update_interval:
                 self._last_target_episode = self.n_episodes
                 self._update_target()
@@ -397,10 +363,3 @@ class ValueDecomposition(ReplayBufferFiles, BaseMARLAlgorithm):
     def _set_loop_counters(self, counters: dict[str, int]) -> None:
         self._last_target_episode = counters["last_target_episode"]
         self._episodes_since_train = counters["episodes_since_train"]
-
-    def _dump_logs(self) -> None:
-        lg = self.logger
-        self._record_episode_stats(lg)
-        lg.record("rollout/exploration_rate", self.exploration_rate)
-        self._record_time(lg)
-        lg.dump(step=self.num_timesteps)

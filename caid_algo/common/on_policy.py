@@ -21,49 +21,10 @@ from stable_baselines3.common.callbacks import BaseCallback
 from caid_algo.common.base import BaseMARLAlgorithm, RecurrentState
 from caid_algo.common.buffer import Episode
 from caid_algo.common.categorical import explore, sample
-from caid_algo.common.checks import (
-    check_bool,
-    check_int,
-    check_keys,
-    check_optional_bool,
-    check_optional_int,
-    check_optional_path,
-    check_real,
-    check_seed,
-)
-from caid_algo.common.rng_state import set_env_rng_states
-from caid_algo.common.runner import EnvLike, EpisodeRunner, JointDims
+from caid_algo.common.checks import check_bool
+from caid_algo.common.runner import EnvLike, JointDims
 
-__all__ = ["OnPolicyAlgorithm", "check_loop_hparams", "check_sizes"]
-
-
-def check_loop_hparams(hp: dict[str, Any]) -> dict[str, Any]:
-    """The loop's constructor arguments as plain Python values (``save`` writes them as JSON).
-
-    :param hp: the arguments by name; the loop reads ``learning_rate``, ``gamma``, ``max_grad_norm``,
-        ``train_every_episodes``, ``n_envs``, ``obs_agent_id``, ``tensorboard_log``, ``verbose``, ``seed``
-        (the others are returned as they are, for the subclass to check).
-    :raises TypeError, ValueError: naming the argument, its value and what was expected.
-    """
-    out = dict(hp)
-    out["learning_rate"] = check_real("learning_rate", hp["learning_rate"], low=0, low_open=True)
-    out["gamma"] = check_real("gamma", hp["gamma"], low=0, high=1)
-    out["max_grad_norm"] = check_real("max_grad_norm", hp["max_grad_norm"], low=0, low_open=True)
-    out["train_every_episodes"] = check_optional_int("train_every_episodes", hp["train_every_episodes"], low=1)
-    out["n_envs"] = check_int("n_envs", hp["n_envs"], low=1)
-    out["obs_agent_id"] = check_optional_bool("obs_agent_id", hp["obs_agent_id"])
-    out["tensorboard_log"] = check_optional_path("tensorboard_log", hp["tensorboard_log"])
-    out["verbose"] = check_int("verbose", hp["verbose"], low=0, high=2)
-    out["seed"] = check_seed("seed", hp["seed"])
-    return out
-
-
-def check_sizes(policy_kwargs: Any, allowed: dict[str, str]) -> dict[str, int] | None:
-    """``policy_kwargs``: None, or network sizes with keys among ``allowed`` (name -> meaning), each >= 1."""
-    if policy_kwargs is None:
-        return None
-    pk = check_keys("policy_kwargs", policy_kwargs, allowed)
-    return {k: check_int(f"policy_kwargs[{k!r}]", v, low=1) for k, v in pk.items()}
+__all__ = ["OnPolicyAlgorithm"]
 
 
 class OnPolicyAlgorithm(BaseMARLAlgorithm):
@@ -83,7 +44,7 @@ class OnPolicyAlgorithm(BaseMARLAlgorithm):
     (PyMARL2's parallel runner waits for every env instead).
 
     :param env: see :class:`~caid_algo.common.base.BaseMARLAlgorithm`.
-    :param hparams: the subclass's checked arguments (:func:`check_loop_hparams` and its own).
+    :param hparams: the subclass's checked arguments (:func:`~caid_algo.common.hparams.check_hparams` and its own).
     :param device: see :class:`~caid_algo.common.base.BaseMARLAlgorithm`.
     :param _dims: network sizes when ``env`` is None (used by :meth:`load`).
     """
@@ -186,57 +147,31 @@ class OnPolicyAlgorithm(BaseMARLAlgorithm):
     # ------------------------------------------------------------------ learn
     def _run(self, total_timesteps: int, callback: BaseCallback, log_interval: int, reset_num_timesteps: bool) -> None:
         """Collect and train until an update at or after ``total_timesteps`` (see the class docstring)."""
-        if self.runner is None:
-            self.runner = EpisodeRunner(self.env)
-            b, n = self.env.num_envs, self.dims.n_agents
-            resume, self._resume = self._resume, None
-            if resume is not None and resume["at_boundary"] and resume["n_envs"] == b and not reset_num_timesteps:
-                self._resume_at_boundary(resume)
-            else:
-                self.runner.reset(seed=self.seed)
-            self._hidden = self.agent.init_hidden(b, n)
-            self._last = torch.full((b, n), -1, dtype=torch.long, device=self.device)
-        stepped = stopped = False
-        while self.num_timesteps < total_timesteps:
-            stepped = True
-            if not self._collect_step(callback, log_interval):
-                stopped = True
-                break
+        self._start_collection(reset_num_timesteps)
         # whole batches: the batch in progress at the total is played to its update (as SB3 ends a rollout)
-        while stepped and not stopped and self._in_rollout:
-            if not self._collect_step(callback, log_interval):
-                break
+        if self._collect_until(total_timesteps, callback, log_interval):
+            while self._in_rollout:
+                if not self._collect_step(callback, log_interval):
+                    break
         if self._in_rollout:
             self._in_rollout = False
             callback.on_rollout_end()
 
-    def _resume_at_boundary(self, resume: dict[str, Any]) -> None:
-        """Continue a run saved when every env had just finished an episode, as if it had never stopped.
+    def _skip_step_draws(self, n_envs: int) -> None:
+        self._uniforms(n_envs, self.dims.n_agents)
 
-        The unbroken run's next step is the NEXT_STEP autoreset: its actions are drawn (and
-        ignored) and the env resets without a seed. Here the env's generators get their saved
-        states back, that step's draws are made, the step is counted and the env is reset.
-        """
-        set_env_rng_states(self.env, resume["env_rngs"])
-        self._uniforms(self.env.num_envs, self.dims.n_agents)
-        self.num_timesteps += self.env.num_envs
-        self.runner.reset(seed=None)
+    def _collect_actions(
+        self, obs: dict[str, NDArray[Any]], hidden: torch.Tensor, last: torch.Tensor
+    ) -> tuple[NDArray[np.int64], torch.Tensor]:
+        """Actions drawn from the policies, mixed with uniform at the exploration rate."""
+        return self._policy_actions(obs, hidden, last, True, self.exploration_rate)
 
     def _collect_step(self, callback: BaseCallback, log_interval: int) -> bool:
         if not self._in_rollout:
             self._in_rollout = True
             callback.on_rollout_start()
-        runner = self.runner
-        start = torch.as_tensor(runner.episode_start, device=self.device)
-        self._hidden = self._hidden.masked_fill(start[:, None, None], 0.0)
-        self._last = self._last.masked_fill(start[:, None], -1)
-        actions, self._hidden = self._policy_actions(runner.obs, self._hidden, self._last, True, self.exploration_rate)
-        self._last = torch.as_tensor(actions, device=self.device)
-        episodes, infos = runner.step(actions)
-        self.num_timesteps += runner.num_envs
-        for ep, info in zip(episodes, infos):
-            self._rollout.append(ep)
-            self.ep_info_buffer.append({"r": float(ep.rewards.sum()), "l": len(ep.rewards), **info})
+        actions, episodes, infos = self._step_envs()
+        self._rollout.extend(episodes)
         callback.update_locals(locals())
         if not callback.on_step():
             return False
@@ -249,9 +184,7 @@ class OnPolicyAlgorithm(BaseMARLAlgorithm):
             batch, self._rollout = self._rollout, []
             self._in_rollout = False
             callback.on_rollout_end()
-            for k, v in self.train(batch).items():
-                self.logger.record_mean(f"train/{k}", v)
-            self.logger.record("train/n_updates", self.n_updates, exclude="tensorboard")
+            self._record_train(self.train(batch))
         return True
 
     def _reset_counters(self) -> None:
@@ -265,10 +198,3 @@ class OnPolicyAlgorithm(BaseMARLAlgorithm):
     def _set_loop_counters(self, counters: dict[str, int]) -> None:
         """The waiting episodes are not in the model file: a loaded model starts its next batch afresh."""
         self._last_target_episode = counters["last_target_episode"]
-
-    def _dump_logs(self) -> None:
-        lg = self.logger
-        self._record_episode_stats(lg)
-        lg.record("rollout/exploration_rate", self.exploration_rate)
-        self._record_time(lg)
-        lg.dump(step=self.num_timesteps)

@@ -203,13 +203,12 @@ class RODE(ValueDecomposition):
         hidden = agent.pack(h_policy, h_selector, role, (phase + 1) % agent.role_interval)
         return actions.cpu().numpy().astype(np.int64), hidden
 
-    def _resume_at_boundary(self, resume: dict[str, Any]) -> None:
+    def _skip_step_draws(self, n_envs: int) -> None:
         # the role draws _act makes before its action draws (which the base replays)
         if self.exploration_rate > 0:
-            b, n = self.env.num_envs, self.dims.n_agents
-            self.rng.random((b, n, self.n_roles))
-            self.rng.random((b, n))
-        super()._resume_at_boundary(resume)
+            self.rng.random((n_envs, self.dims.n_agents, self.n_roles))
+            self.rng.random((n_envs, self.dims.n_agents))
+        super()._skip_step_draws(n_envs)
 
     # ------------------------------------------------------------------ learner
     def _unroll(self, agent: RODEAgent, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -133,12 +133,12 @@ class ROMA(ValueDecomposition):
         finally:
             self._sample_roles = True
 
-    def _resume_at_boundary(self, resume: dict[str, Any]) -> None:
+    def _skip_step_draws(self, n_envs: int) -> None:
         # the unbroken run's skipped step also draws its roles' noise from torch's generator (in _agent_inputs):
         # the same draw here, so that the resumed run's role noise and the unbroken run's stay in step
         if self.exploration_rate > 0 or self._roma["test_role"] == "sample":
-            torch.randn(self.env.num_envs, self.dims.n_agents, self._roma["latent_dim"], device=self.device)
-        super()._resume_at_boundary(resume)
+            torch.randn(n_envs, self.dims.n_agents, self._roma["latent_dim"], device=self.device)
+        super()._skip_step_draws(n_envs)
 
     # ------------------------------------------------------------------ learner
     def specialisation_weight(self) -> float:
