@@ -54,11 +54,11 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from cmarl_envs.core.checks import check_int, check_options, check_seed, is_integer, shown
+from cmarl_envs.core.checks import check_int, is_integer, shown
 from cmarl_envs.core.engine import EPISODE_KEY, ContextualBatch
 from cmarl_envs.core.memory import check_fits
 from cmarl_envs.core.task import BatchedTask
-from cmarl_envs.core.vector import VECTOR_RESET_OPTIONS, BatchedJointVectorEnv, reset_mask
+from cmarl_envs.core.vector import BatchedJointVectorEnv, reset_arguments, step_actions
 
 #: seconds ``close()`` waits for a worker to exit by itself before terminating it.
 JOIN_TIMEOUT = 5.0
@@ -500,11 +500,8 @@ class ShardedVectorEnv(VectorEnv):
         """
         if self.closed:
             raise RuntimeError("this vector env is closed: build a new one")
-        options = check_options("options", options, VECTOR_RESET_OPTIONS)
-        mask = reset_mask(options, self.num_envs, self._ever_reset)
+        mask, seeds, pinned = reset_arguments(seed, options, self.num_envs, self._ever_reset)
         ids = np.flatnonzero(mask)
-        seeds = self._seeds(seed)
-        pinned = options.get("context")
         if ids.size:  # what ContextualBatch.reset checks before it touches an episode
             self._probe.engine.check_pinned(0, pinned)
         replies = self._broadcast(
@@ -524,22 +521,6 @@ class ShardedVectorEnv(VectorEnv):
         info = {"context": context, "_context": present, "context_id": np.array(self._context_ids, dtype=object)}
         return self._observation(), info
 
-    def _seeds(self, seed: Any) -> list[int | None]:
-        """The B per-env seeds, with :meth:`BatchedJointVectorEnv.reset`'s rules and messages."""
-        if is_integer(seed):
-            return [check_seed("seed", seed) + i for i in range(self.num_envs)]
-        if seed is None:
-            return [None] * self.num_envs
-        if isinstance(seed, (list, tuple, np.ndarray)):
-            seeds = [check_seed("seed", s) for s in list(seed)]
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
-            return seeds
-        raise TypeError(
-            f"seed must be None, an integer >= 0 or a list of {self.num_envs} of them, "
-            f"got {shown(seed)} ({type(seed).__name__})"
-        )
-
     def step(
         self, actions: NDArray[Any]
     ) -> tuple[dict[str, NDArray[Any]], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
@@ -549,21 +530,8 @@ class ShardedVectorEnv(VectorEnv):
         if not self._started:
             raise RuntimeError("call reset() before step()")
         checker = self._checker
-        actions = np.asarray(actions)
         # BatchedJointVectorEnv.step's checks, then the engine's, on all B envs at once.
-        if actions.shape[:1] != (self.num_envs,):
-            raise ValueError(f"actions have shape {actions.shape}, expected a leading batch of {self.num_envs}")
-        if self._continuous:
-            if actions.dtype.kind not in "iuf":
-                raise ValueError(f"continuous actions must be real numbers, got dtype {actions.dtype}")
-        elif actions.dtype.kind in "ui":
-            big = actions.dtype == np.uint64 and actions.ndim == 2
-            if big and (actions >= checker.n_actions).any():
-                b, i = np.argwhere(actions >= checker.n_actions)[0]
-                raise ValueError(
-                    checker._where(b, i) + f"action {int(actions[b, i])} is outside Discrete({checker.n_actions})"
-                )
-            actions = actions.astype(np.int64, copy=False)
+        actions = step_actions(actions, self.num_envs, self._continuous, checker.n_actions, checker._where)
         checker.check_actions(actions)
         view = self._views[0]
         if self._continuous:

@@ -10,7 +10,7 @@ action. Registered as each batched task's ``vector_entry_point``.
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -65,6 +65,65 @@ def reset_mask(options: Mapping[str, Any], num_envs: int, ever_reset: NDArray[np
             "must reset every env (no reset_mask, or one that is True there)"
         )
     return mask
+
+
+def reset_arguments(
+    seed: Any, options: Any, num_envs: int, ever_reset: NDArray[np.bool_]
+) -> tuple[NDArray[np.bool_], list[int | None], Any]:
+    """``reset``'s arguments checked, before any env resets: which envs reset, each env's seed, the pinned context.
+
+    :return: the ``[num_envs]`` mask (:func:`reset_mask`), the seeds (:func:`reset_seeds`) and
+        ``options["context"]`` (None when absent; the engine checks it).
+    """
+    options = check_options("options", options, VECTOR_RESET_OPTIONS)
+    mask = reset_mask(options, num_envs, ever_reset)
+    return mask, reset_seeds(seed, num_envs), options.get("context")
+
+
+def reset_seeds(seed: Any, num_envs: int) -> list[int | None]:
+    """The ``num_envs`` seeds of ``reset(seed=...)``: env ``i`` gets ``seed + i``; None, or a list of one per env.
+
+    :raises TypeError, ValueError: for a seed that is none of those, or a list of another length.
+    """
+    if is_integer(seed):
+        return [check_seed("seed", seed) + i for i in range(num_envs)]
+    if seed is None:
+        return [None] * num_envs
+    if isinstance(seed, (list, tuple, np.ndarray)):
+        seeds = [check_seed("seed", s) for s in list(seed)]
+        if len(seeds) != num_envs:
+            raise ValueError(f"got {len(seeds)} seeds for {num_envs} envs")
+        return seeds
+    raise TypeError(
+        f"seed must be None, an integer >= 0 or a list of {num_envs} of them, got {shown(seed)} ({type(seed).__name__})"
+    )
+
+
+def step_actions(
+    actions: Any, num_envs: int, continuous: bool, n_actions: int, where: Callable[[int, int], str]
+) -> NDArray[Any]:
+    """``step``'s actions as an array with a leading batch of ``num_envs``; discrete ones as ``int64``.
+
+    The engine checks the rest (``ContextualBatch.check_actions``). Continuous actions must be real
+    numbers (strings, complex numbers and bools are never converted); ``uint64`` values of 2**63 and
+    more are refused here, since ``int64`` would wrap them into range.
+
+    :param where: the engine's ``_where(b, i)``, the start of a message about env ``b``'s agent ``i``.
+    :raises ValueError: naming the shape, dtype or action.
+    """
+    actions = np.asarray(actions)
+    if actions.shape[:1] != (num_envs,):
+        raise ValueError(f"actions have shape {actions.shape}, expected a leading batch of {num_envs}")
+    if continuous:
+        if actions.dtype.kind not in "iuf":
+            raise ValueError(f"continuous actions must be real numbers, got dtype {actions.dtype}")
+    elif actions.dtype.kind in "ui":
+        big = actions.dtype == np.uint64 and actions.ndim == 2
+        if big and (actions >= n_actions).any():
+            b, i = np.argwhere(actions >= n_actions)[0]
+            raise ValueError(where(b, i) + f"action {int(actions[b, i])} is outside Discrete({n_actions})")
+        actions = actions.astype(np.int64, copy=False)
+    return actions
 
 
 class BatchedJointVectorEnv(VectorEnv):
@@ -131,23 +190,8 @@ class BatchedJointVectorEnv(VectorEnv):
         """
         if self.closed:
             raise RuntimeError("this vector env is closed: build a new one")
-        options = check_options("options", options, VECTOR_RESET_OPTIONS)
-        mask = reset_mask(options, self.num_envs, self._ever_reset)
+        mask, seeds, pinned = reset_arguments(seed, options, self.num_envs, self._ever_reset)
         ids = np.flatnonzero(mask)
-        if is_integer(seed):
-            seeds: list[int | None] = [check_seed("seed", seed) + i for i in range(self.num_envs)]
-        elif seed is None:
-            seeds = [None] * self.num_envs
-        elif isinstance(seed, (list, tuple, np.ndarray)):
-            seeds = [check_seed("seed", s) for s in list(seed)]
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
-        else:
-            raise TypeError(
-                f"seed must be None, an integer >= 0 or a list of {self.num_envs} of them, "
-                f"got {shown(seed)} ({type(seed).__name__})"
-            )
-        pinned = options.get("context")
         self.engine.reset(ids, seeds=[seeds[i] for i in ids], pinned=[pinned] * len(ids))
         self._autoreset[ids] = False
         self._ever_reset[ids] = True
@@ -163,18 +207,8 @@ class BatchedJointVectorEnv(VectorEnv):
         if not self._started:
             raise RuntimeError("call reset() before step()")
         eng = self.engine
-        actions = np.asarray(actions)
-        if actions.shape[:1] != (self.num_envs,):
-            raise ValueError(f"actions have shape {actions.shape}, expected a leading batch of {self.num_envs}")
-        if self.task.continuous_shape is not None:
-            if actions.dtype.kind not in "iuf":  # strings, complex numbers, bools: never converted
-                raise ValueError(f"continuous actions must be real numbers, got dtype {actions.dtype}")
-        elif actions.dtype.kind in "ui":
-            big = actions.dtype == np.uint64 and actions.ndim == 2  # values >= 2**63 would wrap in int64
-            if big and (actions >= self.task.n_actions).any():
-                b, i = np.argwhere(actions >= self.task.n_actions)[0]
-                raise ValueError(eng._where(b, i) + f"action {int(actions[b, i])} is outside Discrete({eng.n_actions})")
-            actions = actions.astype(np.int64, copy=False)
+        continuous = self.task.continuous_shape is not None
+        actions = step_actions(actions, self.num_envs, continuous, eng.n_actions, eng._where)
         if self._autoreset.any():
             actions = actions.copy()
             actions[self._autoreset] = 0  # ignored: these envs are reset below
