@@ -1,4 +1,7 @@
-"""The SB3-shaped API: learn on a physics task, predict, save/load, callbacks, helpful errors."""
+"""The SB3-shaped API: learn on a physics task, predict, save/load, callbacks, helpful errors.
+
+The save/load and replay-buffer round trips and the resume from an episode boundary are in
+test_algorithm_contract.py, for every algorithm; here the resume from a learn that stopped inside an episode."""
 
 import gymnasium as gym
 import numpy as np
@@ -30,16 +33,6 @@ def test_short_learn_on_balance(cls):
     assert model.runner is not None  # evaluated on a fresh copy: the training episodes go on
     on_parallel = model.evaluate(1, env=cmarl_envs.make("balance"), seed=0)
     assert np.isfinite(on_parallel["return_mean"])
-
-
-def test_replay_buffer_round_trip(tmp_path):
-    model = QMIX(lambda: CoordinationGame(), seed=0, **SMALL)
-    model.learn(40)
-    model.save_replay_buffer(tmp_path / "buf.pkl")
-    other = QMIX(lambda: CoordinationGame(), seed=0, **SMALL)
-    other.load_replay_buffer(tmp_path / "buf.pkl")
-    assert len(other.replay_buffer) == len(model.replay_buffer)
-    np.testing.assert_array_equal(other.replay_buffer.sample(2).obs, model.replay_buffer.sample(2).obs)
 
 
 class StopAfter(BaseCallback):

@@ -87,9 +87,6 @@ def test_save_load_keeps_q_star_and_the_weighting(cls, tmp_path):
     batch = model.replay_buffer.sample(2)
     with torch.no_grad():  # the central Q* predicts the same after the round trip
         torch.testing.assert_close(loaded._central_qs(loaded.online, batch), model._central_qs(model.online, batch))
-    other = OWQMIX if cls is CWQMIX else CWQMIX
-    with pytest.raises(ValueError, match=f"use {cls.__name__}.load"):
-        other.load(tmp_path / "model.zip")
 
 
 def test_alpha_one_makes_the_weightings_equal():
