@@ -1,0 +1,241 @@
+"""A native batched TorchRL env: B episodes of one cmarl task, stepped by one call of our batched step.
+
+:class:`NativeTorchRLEnv` drives a :class:`~cmarl_envs.core.vector.BatchedJointVectorEnv` (the
+engine behind ``gymnasium.make_vec``) and speaks TorchRL's multi-agent layout
+(:mod:`cmarl_envs.torchrl.specs`). The simulation runs on the CPU; every tensor is on ``device``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from tensordict import TensorDict, TensorDictBase
+from torchrl.envs import EnvBase
+
+from cmarl_envs.core.checks import check_int, check_seed, is_integer, shown
+from cmarl_envs.core.engine import EPISODE_KEY
+from cmarl_envs.core.registry import NATIVE_VECTOR_FAMILIES, PRESETS, family, task_module
+from cmarl_envs.core.vector import BatchedJointVectorEnv
+from cmarl_envs.torchrl.specs import CONTEXT, DONE_KEYS, EPISODE, GROUP, Layout, context_sizes, make_specs, torch_dtype
+
+
+class NativeTorchRLEnv(EnvBase):
+    """Task ``name`` as a TorchRL env of ``batch_size=[num_envs]`` (``[]`` when ``num_envs`` is None).
+
+    :param name: a task of :func:`cmarl_envs.list_envs`; every family, though traffic allows
+        one episode per process only (``num_envs`` None or 1; :func:`make_torchrl_env` batches it).
+    :param num_envs: B, the episodes stepped together; ``None`` gives one unbatched episode,
+        the form ``SerialEnv`` and ``ParallelEnv`` stack.
+    :param device: where the tensors live (the simulation stays on the CPU).
+    :param seed: seeds the first reset: env ``i`` gets ``seed + i``, as ``make_vec(...).reset(seed=seed)``.
+    :param kwargs: the env's and the task's arguments, as :func:`cmarl_envs.make` takes them.
+
+    Masked actions: the action spec carries each step's masks, so ``env.rand_action()`` and
+    ``env.rollout()`` without a policy sample legal actions only; with ``masked_actions="raise"``
+    (the default) an illegal action is a ``ValueError`` naming the env and agent.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        num_envs: int | None = None,
+        *,
+        device: Any = "cpu",
+        seed: int | None = None,
+        **kwargs: Any,
+    ) -> None:
+        task_module(name)  # unknown names: the registry's message
+        batched = num_envs is not None
+        B = check_int("num_envs", num_envs, low=1) if batched else 1
+        if family(name) not in NATIVE_VECTOR_FAMILIES and B > 1:
+            raise ValueError(
+                f"num_envs={num_envs}: {name} runs one simulation per process; use "
+                f"cmarl_envs.torchrl.make_torchrl_env({name!r}, num_envs={num_envs}) (a ParallelEnv of them)"
+            )
+        if "render_mode" in kwargs:
+            raise TypeError("render_mode: the native TorchRL env does not render; use cmarl_envs.make for frames")
+        self.name, self.num_envs, self.batched = name, B, batched
+        task_class = task_module(name).task_class
+        self._vec = BatchedJointVectorEnv(task_class, num_envs=B, **{**PRESETS.get(name, {}), **kwargs})
+        super().__init__(device=device, batch_size=torch.Size([B] if batched else []))
+        self.layout = self._probe_layout()
+        specs = make_specs(self.layout, B, self.device)
+        if not batched:  # built for one env, then the batch dimension dropped
+            specs = {k: v.squeeze(0) for k, v in specs.items()}
+        self.full_observation_spec = specs["observation"]
+        self.full_action_spec = specs["action"]
+        self.full_reward_spec = specs["reward"]
+        self.full_done_spec = specs["done"]
+        sizes = self.layout.context_sizes
+        self._context = {k: np.zeros((B, s), np.int64 if i else np.float32) for k, (s, i) in sizes.items()}
+        self._agent_to_entity = np.zeros((B, self.layout.n_agents), np.int64)
+        self._terminated = np.zeros(B, bool)
+        self._truncated = np.zeros(B, bool)
+        self._seed: int | None = None
+        if seed is not None:
+            self.set_seed(seed)
+
+    # ------------------------------------------------------------------ set-up
+    def _probe_layout(self) -> Layout:
+        """The sizes, and the episode statistics' names and dtypes from one (unseeded) reset."""
+        vec = self._vec
+        vec.reset()
+        eng, task = vec.engine, vec.task
+        stats = {k: np.asarray(v).dtype for k, v in eng.episode_info(0).items()}
+        return Layout(
+            n_agents=task.n_agents,
+            obs_dim=eng.obs_dim,
+            state_dim=task.state_dim,
+            n_actions=task.n_actions,
+            continuous_shape=task.continuous_shape,
+            episode_stats=stats,
+            context_sizes=context_sizes(task.features),
+        )
+
+    @property
+    def vector_env(self) -> BatchedJointVectorEnv:
+        """The Gymnasium vector env underneath (its ``engine.contexts`` and ``engine.context_ids``)."""
+        return self._vec
+
+    @property
+    def group_map(self) -> dict[str, list[str]]:
+        """``{"agents": [agent_0, ...]}``, as ``VmasEnv.group_map``."""
+        return {GROUP: list(self._vec.engine.agent_names)}
+
+    # ------------------------------------------------------------------ seeding
+    def _set_seed(self, seed: int | None) -> None:
+        # Applied at the next reset of every env, as make_vec's reset(seed=...) does.
+        self._seed = None if seed is None else check_seed("seed", seed)
+
+    # -------------------------------------------------------------------- reset
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        mask = self._reset_mask(tensordict)
+        ids = np.flatnonzero(mask)
+        seed, self._seed = self._seed, None
+        options = None if mask.all() else {"reset_mask": mask}
+        obs, info = self._vec.reset(seed=seed, options=options)
+        self._read_contexts(ids, info["context"])
+        self._terminated[ids] = False
+        self._truncated[ids] = False
+        episode = {k: np.zeros((self.num_envs, 1), d) for k, d in self.layout.episode_stats.items()}
+        reward = None  # a reset has none
+        return self._output(obs, reward, np.zeros((self.num_envs, self.layout.n_agents)), episode)
+
+    def _reset_mask(self, tensordict: TensorDictBase | None) -> NDArray[np.bool_]:
+        """``[B]``: the envs TorchRL asks to reset (root ``_reset`` or any agent's), all without one."""
+        if tensordict is None:
+            return np.ones(self.num_envs, bool)
+        flags = []
+        for key in ("_reset", (GROUP, "_reset")):
+            value = tensordict.get(key, None)
+            if value is not None:
+                flags.append(value.reshape(self.num_envs, -1).any(-1).cpu().numpy())
+        if not flags:
+            return np.ones(self.num_envs, bool)
+        return np.logical_or.reduce(flags)
+
+    def _read_contexts(self, ids: NDArray[np.int64], contexts: Sequence[Mapping[str, Any] | None]) -> None:
+        # A Python loop over the envs that reset only: their contexts are dicts of the engine's draw.
+        for b in ids:
+            context = contexts[b]
+            for k, column in self._context.items():
+                column[b] = np.asarray(context[k]).reshape(-1)
+            self._agent_to_entity[b] = context["agent_to_entity"]
+
+    # --------------------------------------------------------------------- step
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get((GROUP, "action"))
+        if not self.batched:
+            action = action.unsqueeze(0)
+        actions = action.detach().cpu().numpy()
+        obs, reward, terminated, truncated, info = self._vec.step(actions)
+        self._terminated, self._truncated = terminated, truncated
+        episode = {k: np.zeros((self.num_envs, 1), d) for k, d in self.layout.episode_stats.items()}
+        if EPISODE_KEY in info:
+            ended = info["_" + EPISODE_KEY]
+            for k, column in info[EPISODE_KEY].items():
+                if k not in episode:
+                    raise RuntimeError(f"{self.name}: episode statistic {k!r} is not in the spec {list(episode)}")
+                episode[k][ended, 0] = column[ended]
+        return self._output(obs, reward, info["individual_reward"], episode)
+
+    # ------------------------------------------------------------------- output
+    def _output(
+        self,
+        obs: Mapping[str, NDArray[Any]],
+        reward: NDArray[np.float64] | None,
+        individual: NDArray[np.float64],
+        episode: Mapping[str, NDArray[Any]],
+    ) -> TensorDictBase:
+        B, n, dev = self.num_envs, self.layout.n_agents, self.device
+
+        def t(x: NDArray[Any], dtype: torch.dtype = torch.float32) -> torch.Tensor:
+            # a copy: a stored trajectory must not alias arrays the engine may reuse
+            return torch.tensor(x, dtype=dtype, device=dev)
+
+        done = self._terminated | self._truncated
+        flags = {"done": done, "terminated": self._terminated, "truncated": self._truncated}
+        agents: dict[str, Any] = {
+            "observation": t(obs["obs"]),
+            "info": {"individual_reward": t(individual[..., None])},
+            **{k: t(np.broadcast_to(flags[k][:, None, None], (B, n, 1)), torch.bool) for k in DONE_KEYS},
+        }
+        if reward is not None:
+            agents["reward"] = t(np.broadcast_to(reward[:, None, None], (B, n, 1)))
+        if "action_mask" in obs:
+            mask = t(obs["action_mask"], torch.bool)
+            agents["action_mask"] = mask
+            # the spec's mask is what rand_action() and rollout() without a policy sample under
+            spec = self.full_action_spec[GROUP, "action"]
+            spec.update_mask(mask.clone() if self.batched else mask[0].clone())
+        source = {
+            GROUP: agents,
+            "state": t(obs["state"]),
+            EPISODE: {k: t(v, torch_dtype(v.dtype)) for k, v in episode.items()},
+            CONTEXT: {
+                **{k: t(v, torch_dtype(v.dtype)) for k, v in self._context.items()},
+                "agent_to_entity": t(self._agent_to_entity, torch.int64),
+            },
+            **{k: t(flags[k][:, None], torch.bool) for k in DONE_KEYS},
+        }
+        out = TensorDict(source, batch_size=[B], device=dev)
+        out[GROUP].batch_size = torch.Size([B, n])
+        return out if self.batched else out.squeeze(0)
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        """Release the simulator."""
+        self._vec.close()
+        super().close(raise_if_closed=raise_if_closed)
+
+
+def make_torchrl_env(
+    name: str, num_envs: int = 1, *, device: Any = "cpu", seed: int | None = None, **kwargs: Any
+) -> EnvBase:
+    """Task ``name`` as a TorchRL env of ``batch_size=[num_envs]``.
+
+    Physics and skirmish: one :class:`NativeTorchRLEnv` (one batched step for all B). Traffic
+    (one SUMO per process): a TorchRL ``ParallelEnv`` of B one-episode native envs in worker
+    processes, env ``i`` seeded ``seed + i`` at its first reset, under TorchRL's ``ActionMask``
+    transform (the stacked spec would otherwise carry no per-step masks).
+    """
+    num_envs = check_int("num_envs", num_envs, low=1)
+    if seed is not None and not is_integer(seed):
+        raise TypeError(f"seed must be None or an integer >= 0, got {shown(seed)}")
+    if family(name) in NATIVE_VECTOR_FAMILIES:
+        return NativeTorchRLEnv(name, num_envs, device=device, seed=seed, **kwargs)
+    from functools import partial
+
+    from torchrl.envs import ActionMask, ParallelEnv, TransformedEnv
+
+    makers = [
+        partial(NativeTorchRLEnv, name, None, device="cpu", seed=None if seed is None else seed + i, **kwargs)
+        for i in range(num_envs)
+    ]
+    # The workers' specs hold their masks; the parent's stacked spec does not: ActionMask carries them over.
+    return TransformedEnv(
+        ParallelEnv(num_envs, makers, device=device), ActionMask((GROUP, "action"), (GROUP, "action_mask"))
+    )
