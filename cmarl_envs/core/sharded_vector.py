@@ -58,7 +58,7 @@ from cmarl_envs.core.checks import check_int, is_integer, shown
 from cmarl_envs.core.engine import EPISODE_KEY, ContextualBatch
 from cmarl_envs.core.memory import check_fits
 from cmarl_envs.core.task import BatchedTask
-from cmarl_envs.core.vector import BatchedJointVectorEnv, reset_arguments, step_actions
+from cmarl_envs.core.vector import BatchedJointVectorEnv, check_usable, reset_arguments, step_actions
 
 #: seconds ``close()`` waits for a worker to exit by itself before terminating it.
 JOIN_TIMEOUT = 5.0
@@ -498,8 +498,7 @@ class ShardedVectorEnv(VectorEnv):
         The arguments are those of :meth:`BatchedJointVectorEnv.reset`, checked here in full
         before any worker resets.
         """
-        if self.closed:
-            raise RuntimeError("this vector env is closed: build a new one")
+        check_usable(self.closed)
         mask, seeds, pinned = reset_arguments(seed, options, self.num_envs, self._ever_reset)
         ids = np.flatnonzero(mask)
         if ids.size:  # what ContextualBatch.reset checks before it touches an episode
@@ -525,10 +524,7 @@ class ShardedVectorEnv(VectorEnv):
         self, actions: NDArray[Any]
     ) -> tuple[dict[str, NDArray[Any]], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         """Step every env; envs that ended at the previous step are reset instead."""
-        if self.closed:
-            raise RuntimeError("this vector env is closed: build a new one")
-        if not self._started:
-            raise RuntimeError("call reset() before step()")
+        check_usable(self.closed, self._started)
         checker = self._checker
         # BatchedJointVectorEnv.step's checks, then the engine's, on all B envs at once.
         actions = step_actions(actions, self.num_envs, self._continuous, checker.n_actions, checker._where)
@@ -580,8 +576,7 @@ class ShardedVectorEnv(VectorEnv):
 
     def render(self) -> tuple[NDArray[np.uint8], ...] | None:
         """One frame per env when ``render_mode="rgb_array"``, in env order."""
-        if self.closed:
-            raise RuntimeError("this vector env is closed: build a new one")
+        check_usable(self.closed)
         if self.render_mode is None:
             return None
         frames: list[NDArray[np.uint8]] = []

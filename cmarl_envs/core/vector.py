@@ -67,6 +67,17 @@ def reset_mask(options: Mapping[str, Any], num_envs: int, ever_reset: NDArray[np
     return mask
 
 
+def check_usable(closed: bool, started: bool = True) -> None:
+    """Refuse a call on a closed vector env, and a step before its first reset (``started`` False).
+
+    :raises RuntimeError: saying what to do instead.
+    """
+    if closed:
+        raise RuntimeError("this vector env is closed: build a new one")
+    if not started:
+        raise RuntimeError("call reset() before step()")
+
+
 def reset_arguments(
     seed: Any, options: Any, num_envs: int, ever_reset: NDArray[np.bool_]
 ) -> tuple[NDArray[np.bool_], list[int | None], Any]:
@@ -188,8 +199,7 @@ class BatchedJointVectorEnv(VectorEnv):
         ``seed`` is None, an integer >= 0 (numpy integers too) or a sequence of ``num_envs``
         of them (None allowed); ``options["reset_mask"]`` a ``[num_envs]`` bool array.
         """
-        if self.closed:
-            raise RuntimeError("this vector env is closed: build a new one")
+        check_usable(self.closed)
         mask, seeds, pinned = reset_arguments(seed, options, self.num_envs, self._ever_reset)
         ids = np.flatnonzero(mask)
         self.engine.reset(ids, seeds=[seeds[i] for i in ids], pinned=[pinned] * len(ids))
@@ -202,10 +212,7 @@ class BatchedJointVectorEnv(VectorEnv):
         self, actions: NDArray[Any]
     ) -> tuple[dict[str, NDArray[Any]], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         """Step every env; envs that ended at the previous step are reset instead."""
-        if self.closed:
-            raise RuntimeError("this vector env is closed: build a new one")
-        if not self._started:
-            raise RuntimeError("call reset() before step()")
+        check_usable(self.closed, self._started)
         eng = self.engine
         continuous = self.task.continuous_shape is not None
         actions = step_actions(actions, self.num_envs, continuous, eng.n_actions, eng._where)
