@@ -10,13 +10,17 @@ not a place (wheel's target speed) is written in the top-left corner.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pymunk
 from numpy.typing import NDArray
 
 from cmarl_envs.core.render import Canvas, draw_text
-from cmarl_envs.physics._pymunk import PhysicsBatch
+
+if TYPE_CHECKING:
+    from cmarl_envs.physics._pymunk import PhysicsBatch
+    from cmarl_envs.physics._pymunk_reference import ReferencePhysicsBatch
 
 AGENT = (66, 110, 230)
 AGENT_TEXT = (20, 40, 140)
@@ -30,7 +34,7 @@ POINT_RADIUS = 0.035
 
 
 def draw_world(
-    world: PhysicsBatch,
+    world: PhysicsBatch | ReferencePhysicsBatch,
     b: int,
     n_agents: int,
     labels: Sequence[str],
@@ -52,10 +56,9 @@ def draw_world(
     canvas = Canvas(extent)
     for pos, r in goals:
         canvas.circle(pos, r, fill=GOAL)
-    space = world.spaces[b]
     agent_bodies = world.bodies[b][:n_agents]
     agents = {id(body) for body in agent_bodies}
-    for shape in space.shapes:
+    for shape in world.env_shapes(b):
         if shape in hidden:
             continue
         is_agent = id(shape.body) in agents
@@ -64,7 +67,7 @@ def draw_world(
     for body in agent_bodies:
         if not body.shapes:  # agents without collision shapes (dispersion) are drawn as points
             canvas.circle(body.position, POINT_RADIUS, fill=AGENT)
-    for c in space.constraints:
+    for c in world.env_constraints(b):
         if isinstance(c, pymunk.PivotJoint):
             canvas.circle(c.a.local_to_world(c.anchor_a), 0.02, fill=JOINT)
     # labels last, so no body hides them

@@ -1,4 +1,4 @@
-"""B pymunk spaces stepped with VMAS's integration rule, read and written as arrays.
+"""B pymunk worlds stepped with VMAS's integration rule, read and written as arrays.
 
 VMAS (``vmas/simulator/core.py``) applies drag once per control step, at the first
 substep (``v <- v * (1 - drag)``), then integrates ``v <- v + (F/m + g) * sub_dt`` and
@@ -8,61 +8,94 @@ the world's semidims.
 pymunk's own step integrates positions *before* velocities (``x += v dt`` with the
 previous velocity, then ``v += F/m dt``), which would lag VMAS by one step of
 acceleration. :class:`PhysicsBatch` therefore writes the first substep's velocity
-itself, ``(1 - drag) v + (F/m + g) sub_dt``, with pymunk's batch API (one call per space,
-not per body), and lets pymunk move the bodies and resolve contacts. pymunk's velocity
-update at the end of each substep (``v += f/m sub_dt``, with the held force plus ``m g``
-written before every substep but the last, and no gravity or damping of pymunk's own)
-then gives the next substep its VMAS velocity. The state is read back in one call per
-space. Without contacts this is VMAS's integration exactly; terminal speed under a
+itself, ``(1 - drag) v + (F/m + g) sub_dt``, with pymunk's batch API, and lets pymunk
+move the bodies and resolve contacts. pymunk's velocity update at the end of each substep
+(``v += f/m sub_dt``, with the held force plus ``m g`` written before every substep but
+the last, and no gravity or damping of pymunk's own) then gives the next substep its VMAS
+velocity. Without contacts this is VMAS's integration exactly; terminal speed under a
 constant force is VMAS's ``(F/m) * dt / drag``.
 
 What differs: pymunk resolves contacts with rigid impulses where VMAS uses soft springs
 (``collision_force * softplus(penetration)``), so bodies overlap at most by
 ``collision_slop`` instead of a force-dependent few millimetres, and a contact changes a
 body's velocity at the end of a substep rather than through the substep's force.
+
+**Layout (issue 27).** A world with shapes or joints gets a pymunk space of its own, as
+in the reference engine (:mod:`cmarl_envs.physics._pymunk_reference`): envs cannot touch
+because no Chipmunk object (arbiter, joint, index) spans two spaces. A world without
+shapes or joints (dispersion) puts every env in one space: a body without shapes never
+gets an arbiter, so those bodies only share the space's loop. Sharing a space between
+worlds with shapes was measured and dropped: the contact solver (Gauss-Seidel) visits an
+env's contacts in the order its broad phase finds them, so a shared space changes every
+contact-rich trajectory in the last bits at once (and chaotically after 5 to 30 steps),
+and its spatial hash made Chipmunk's step 1.3 to 2.8 times dearer than a small
+bounding-box tree per env (``docs/benchmarks.md``).
+
+**Steps.** Velocities, forces and poses of all envs are computed as ``[B, K]`` arrays and
+packed into one record buffer; one loop then calls pymunk's C batch iterators and
+``cpSpaceStep`` directly, space after space, all writing or reading one shared buffer
+(pymunk's iterators keep a cursor), so a step costs two C calls per space and substep and
+no Python work per body or per env.
+
+**Resets reuse the space.** A fresh space per episode is what makes an episode a pure
+function of its context (pymunk warm-starts contacts from impulses cached in the space,
+and joints from theirs), and building it cost about a millisecond. Reset instead puts
+the space back into the state its first build left it in: every shape is removed
+(Chipmunk drops a removed shape's cached arbiters and its bounding-box tree leaves and
+pairs), the bodies go back to their build pose at rest, with their bias velocities
+(pymunk's overlap correction, carried to the next position update) cleared, shape
+geometry back to what was built, every shape is added again in build order with its old
+hash id (the tree is rebuilt by the same inserts as at build), joints are replaced by new
+ones (a joint keeps its accumulated impulse), and the space's last time step is cleared.
+The task then sets masses, lengths and poses as it would on a fresh build, and the
+episode is the reference engine's bit for bit (``tests/cmarl_envs/physics/``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Sequence
 
 import numpy as np
 import pymunk
 import pymunk.batch as pb
 from numpy.typing import NDArray
 
-try:  # pymunk's compiled module, for the direct calls of _SpaceIO
-    from pymunk._chipmunk import ffi as _ffi
-    from pymunk._chipmunk import lib as _lib
+from cmarl_envs.physics._shapes import (
+    COLLISION_BIAS,
+    COLLISION_SLOP,
+    DRAG,
+    DT,
+    LINE_MIN_DIST,
+    Builder,
+    box_shape,
+    check_engine_args,
+    circle,
+    segment_shape,
+    set_mass,
+)
+from cmarl_envs.physics._space_io import FORCE, POSE, STATE, VEL, C, record_ids, record_poses
 
-    _C: tuple[object, object] | None = (_ffi, _lib)
-except ImportError:  # pragma: no cover - another pymunk layout: use the public API
-    _C = None
-
-#: VMAS's defaults (``vmas/simulator/utils.py``, ``World.__init__``).
-DT = 0.1  # seconds per control step
-DRAG = 0.25  # fraction of velocity lost per control step
-LINE_MIN_DIST = 4 / 600  # thickness VMAS gives lines and box edges
-COLLISION_SLOP = 1e-3  # allowed overlap (pymunk's default 0.1 suits pixel worlds)
-# Fraction of an overlap left after one second: 0 corrects it within the step. Bodies move
-# by their pushed velocity before contacts are solved, and pymunk's default (0.9^60) lets
-# a steady 0.7 N push sink 1.6 cm into a wall; with 0 it is about VMAS's spring overlap.
-COLLISION_BIAS = 0.0
-
-_STATE = pb.BodyFields.ANGLE | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
-_VEL = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
-_POS = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
-_FORCE = pb.BodyFields.FORCE | pb.BodyFields.TORQUE
-
-Builder = Callable[[pymunk.Space], list[pymunk.Body]]
+__all__ = [
+    "COLLISION_BIAS",
+    "COLLISION_SLOP",
+    "DRAG",
+    "DT",
+    "LINE_MIN_DIST",
+    "Builder",
+    "PhysicsBatch",
+    "box_shape",
+    "circle",
+    "segment_shape",
+    "set_mass",
+]
 
 
 class PhysicsBatch:
-    """B structurally identical pymunk spaces with their dynamic bodies as arrays.
+    """B structurally identical worlds with their dynamic bodies as ``[B, K]`` arrays.
 
     :param num_envs: B.
-    :param build: adds one world to a space and returns its dynamic bodies in a fixed
-        order; static geometry goes on ``space.static_body``.
+    :param build: ``build(space, static_body)`` adds one world and returns its dynamic bodies
+        in a fixed order (added first, in that order); static geometry goes on ``static_body``.
     :param dt: control period in seconds.
     :param substeps: pymunk steps per control step.
     :param gravity: world gravity, applied to every dynamic body as in VMAS.
@@ -81,29 +114,39 @@ class PhysicsBatch:
         x_semidim: float | None = None,
         y_semidim: float | None = None,
     ) -> None:
+        check_engine_args(num_envs, dt, substeps)
+        if C is None:  # pragma: no cover - a pymunk without its cffi module
+            raise RuntimeError("PhysicsBatch calls pymunk's compiled module (pymunk._chipmunk), which is missing")
         self.num_envs, self.dt, self.substeps = num_envs, dt, substeps
-        self._build = build
-        self.spaces: list[pymunk.Space] = []
+        probe = pymunk.Space()
+        K = self.n_bodies = len(build(probe, probe.static_body))
+        #: whether all envs share one space: only when nothing in a world can touch anything.
+        self.shared = not probe.shapes and not probe.constraints
         self.bodies: list[list[pymunk.Body]] = []
-        for _ in range(num_envs):
-            space, bodies = self._new_space()
+        self._worlds: list[_World] = []
+        self.spaces: list[pymunk.Space] = []
+        if self.shared:
+            space = _new_space()
+            for _ in range(num_envs):
+                self.bodies.append(self._checked(build(space, space.static_body)))
             self.spaces.append(space)
-            self.bodies.append(bodies)
+            self._space_of = np.zeros(num_envs, np.int64)
+        else:
+            for _ in range(num_envs):
+                space = _new_space()
+                self.bodies.append(self._checked(build(space, space.static_body)))
+                self._worlds.append(_World(space, self.bodies[-1]))
+                self.spaces.append(space)
+            self._space_of = np.arange(num_envs)
         self._fresh = np.zeros(num_envs, bool)
-        K = len(self.bodies[0])
-        self.n_bodies = K
-        # pymunk's batch API walks every body of a space, the static body included (last),
-        # so the buffers hold one record per body and the dynamic ones must come first.
-        records = pb.Buffer()
-        pb.get_space_bodies(self.spaces[0], pb.BodyFields.BODY_ID | _POS, records)
-        ids = np.frombuffer(records.int_buf(), dtype=np.int64)
-        if list(ids[:K]) != [body.id for body in self.bodies[0]]:
-            raise RuntimeError("build() must add its returned dynamic bodies first, in order")
-        R = self.n_records = len(ids)
-        static_pose = np.frombuffer(records.float_buf(), dtype=np.float64).reshape(R, 3)
-        # One record array read back in one copy per space; the named arrays are views of it.
-        self._state = np.zeros((num_envs, R, 6))
-        self._bind_views()
+        self._bind_records()
+        #: (angle, x, y, vx, vy, angular velocity) of every dynamic body ``[B, K, 6]``; the
+        #: named arrays are views of it.
+        self._state = np.zeros((num_envs, K, 6))
+        self.angle = self._state[..., 0]  # [B, K]
+        self.pos = self._state[..., 1:3]  # [B, K, 2]
+        self.vel = self._state[..., 3:5]  # [B, K, 2]
+        self.angvel = self._state[..., 5]  # [B, K]
         #: force ``[B, K, 2]`` and torque ``[B, K]`` held over the next control step.
         self.force = np.zeros((num_envs, K, 2))
         self.torque = np.zeros((num_envs, K))
@@ -112,69 +155,63 @@ class PhysicsBatch:
         low = np.array([-np.inf if x_semidim is None else -x_semidim, -np.inf if y_semidim is None else -y_semidim])
         self._low, self._high = low, -low
         self._clamped = x_semidim is not None or y_semidim is not None
-        self._vel_buf = np.zeros((num_envs, R, 3))
-        self._force_buf = np.zeros((num_envs, R, 3))
         self._gravity_vec = np.asarray(gravity, dtype=np.float64)
-        #: inverse masses and moments ``[B, K]``, read from the bodies at each reset.
+        #: masses, inverse masses and inverse moments ``[B, K]``, read from the bodies at each reset.
         self.mass = np.ones((num_envs, K))
         self.inv_mass = np.zeros((num_envs, K))
         self.inv_moment = np.zeros((num_envs, K))
-        self._pos_buf = np.tile(static_pose, (num_envs, 1, 1))
-        self._bind_buffers()
+        self._read_all()
 
-    def _bind_views(self) -> None:
+    def _checked(self, bodies: list[pymunk.Body]) -> list[pymunk.Body]:
+        if len(bodies) != self.n_bodies:
+            raise RuntimeError(f"build() returned {len(bodies)} bodies, and {self.n_bodies} for the probe world")
+        return bodies
+
+    def _bind_records(self) -> None:
+        """One record buffer for all spaces, in loop order; each space's dynamic bodies come first."""
         K = self.n_bodies
-        self.angle = self._state[:, :K, 0]  # [B, K]
-        self.pos = self._state[:, :K, 1:3]  # [B, K, 2]
-        self.vel = self._state[:, :K, 3:5]  # [B, K, 2]
-        self.angvel = self._state[:, :K, 5]  # [B, K]
-
-    def _bind_buffers(self) -> None:
-        self._io = [self._space_io(b) for b in range(self.num_envs)]
-
-    def _space_io(self, b: int) -> _SpaceIO:
-        return _SpaceIO(self.spaces[b], self._vel_buf[b], self._force_buf[b], self._pos_buf[b])
-
-    def __getstate__(self) -> dict[str, object]:
-        # pymunk's batch buffers are cffi objects that do not pickle; spaces do.
-        state = self.__dict__.copy()
-        for key in ("_io", "angle", "pos", "vel", "angvel"):
-            del state[key]
-        return state
-
-    def __setstate__(self, state: dict[str, object]) -> None:
-        self.__dict__.update(state)
-        self._bind_views()
-        self._bind_buffers()
-
-    def _new_space(self) -> tuple[pymunk.Space, list[pymunk.Body]]:
-        space = pymunk.Space()  # no pymunk gravity: PhysicsBatch.step applies it, as VMAS does
-        space.collision_slop = COLLISION_SLOP
-        space.collision_bias = COLLISION_BIAS
-        return space, self._build(space)
-
-    def _records(self, space: pymunk.Space) -> int:
-        buf = pb.Buffer()
-        pb.get_space_bodies(space, pb.BodyFields.ANGLE, buf)
-        return len(np.frombuffer(buf.float_buf(), dtype=np.float64))
+        counts, rows, poses, start = [], [], [], 0
+        envs_of = [np.flatnonzero(self._space_of == i) for i in range(len(self.spaces))]
+        for space, envs in zip(self.spaces, envs_of):
+            ids = record_ids(space)
+            if list(ids[: envs.size * K]) != [body.id for b in envs for body in self.bodies[b]]:
+                raise RuntimeError("build() must add its returned dynamic bodies first, in order")
+            counts.append(len(ids))
+            rows.append(start + np.arange(envs.size * K))
+            poses.append(record_poses(space))
+            start += len(ids)
+        self._counts = np.array(counts)
+        self._offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])  # first record of each space
+        self._dyn_rows = np.concatenate(rows)  # [B * K] record of each dynamic body, env-major
+        self._vel_rec = np.zeros((start, 3))
+        self._force_rec = np.zeros((start, 3))
+        self._pose_rec = np.concatenate(poses)  # static bodies keep their build pose
+        ffi, lib = C
+        self._ptrs = [space._space for space in self.spaces]
+        self._setter = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
+        self._getter = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
+        self._vel_io = _Records(self._vel_rec, VEL)
+        self._force_io = _Records(self._force_rec, FORCE)
+        self._pose_io = _Records(self._pose_rec, POSE)
+        self._get_io = _Records(np.zeros((start, 6)), STATE, slack=2)
+        self._n_records = start
 
     # ------------------------------------------------------------------ reset
     def reset_env(self, b: int) -> list[pymunk.Body]:
-        """Give env ``b`` a new space and return its bodies; call first in a task's reset.
+        """Put env ``b``'s space back as its build left it and return its bodies; call first in a reset.
 
-        pymunk warm-starts contacts and joints from impulses cached in the space, so a
-        reused space would carry the last episode into the next one: a fresh space makes
-        an episode a pure function of its context.
+        Then set masses and shapes and ``place`` every body, as on a freshly built world.
         """
-        self.spaces[b], self.bodies[b] = self._new_space()
-        self._io[b] = self._space_io(b)
-        if self._records(self.spaces[b]) != self.n_records:
-            raise RuntimeError(
-                "build() must give every space the same bodies; pymunk lists the static body only "
-                "while it has shapes, so add static geometry in build(), not at reset"
-            )
+        if not self.shared:
+            self._worlds[b].rebuild()
         self._fresh[b] = True
         return self.bodies[b]
+
+    def select_static(self, b: int, keep: Sequence[bool] | NDArray[np.bool_]) -> None:
+        """Remove the static shapes of env ``b`` not flagged in ``keep`` (in build order); call after ``reset_env``."""
+        if self.shared:
+            raise RuntimeError("a world without shapes has no static shapes to select")
+        self._worlds[b].select_static(np.asarray(keep, bool))
 
     def place(self, b: int, k: int, position: tuple[float, float], angle: float = 0.0) -> None:
         """Put body ``k`` of env ``b`` at rest at ``position`` and ``angle``."""
@@ -188,11 +225,13 @@ class PhysicsBatch:
 
     def sync(self, env_ids: NDArray[np.int64] | list[int]) -> None:
         """Refresh the arrays of ``env_ids`` from pymunk after a reset."""
+        env_ids = np.asarray(env_ids, np.int64)
+        stale = env_ids[~self._fresh[env_ids]]
+        if stale.size:
+            raise RuntimeError(f"env {stale[0]} was reset without PhysicsBatch.reset_env({stale[0]}) first")
+        self._fresh[env_ids] = False
+        self._read_all()  # reads every env, the others unchanged: cheaper than one call per env
         for b in env_ids:
-            if not self._fresh[b]:
-                raise RuntimeError(f"env {b} was reset without PhysicsBatch.reset_env({b}) first")
-            self._fresh[b] = False
-            self._read(int(b))
             bodies = self.bodies[b]
             self.mass[b] = [body.mass for body in bodies]
             self.inv_mass[b] = 1.0 / self.mass[b]
@@ -203,170 +242,186 @@ class PhysicsBatch:
     # ------------------------------------------------------------------- step
     def step(self) -> None:
         """One control step of every env: drag, then ``substeps`` substeps under the held forces."""
-        S, K = self.substeps, self.n_bodies
+        S = self.substeps
         sub_dt = self.dt / S
+        rows = self._dyn_rows
         accel = self.force * self.inv_mass[..., None] + self._gravity_vec  # [B, K, 2]
         keep = 1.0 - self.drag
-        vel = self._vel_buf
-        vel[:, :K, :2] = self.vel * keep[..., None] + accel * sub_dt
-        vel[:, :K, 2] = self.angvel * keep + self.torque * self.inv_moment * sub_dt
-        if S > 1:
+        self._vel_rec[rows, :2] = (self.vel * keep[..., None] + accel * sub_dt).reshape(-1, 2)
+        self._vel_rec[rows, 2] = (self.angvel * keep + self.torque * self.inv_moment * sub_dt).reshape(-1)
+        lib = C[1]
+        each, space_step, setter = lib.cpSpaceEachBody, lib.cpSpaceStep, self._setter
+        vel, vel_data = self._vel_io.rewind(), self._vel_io.data
+        if S == 1:
+            for ptr in self._ptrs:
+                each(ptr, setter, vel_data)
+                space_step(ptr, sub_dt)
+        else:
             # pymunk adds f/m sub_dt to v at the end of a substep, after moving the bodies:
             # that is the velocity of the next substep, so substeps 1.. need only the force.
-            self._force_buf[:, :K, :2] = self.force + self.mass[..., None] * self._gravity_vec
-            self._force_buf[:, :K, 2] = self.torque
-        for b, io in enumerate(self._io):
-            io.set_velocity()
-            for s in range(S):
-                if s < S - 1:  # pymunk zeroes forces after every step
-                    io.set_force()
-                io.step(sub_dt)
-            io.read(self._state[b])
+            self._force_rec[rows, :2] = (self.force + self.mass[..., None] * self._gravity_vec).reshape(-1, 2)
+            self._force_rec[rows, 2] = self.torque.reshape(-1)
+            force, force_data = self._force_io.rewind(), self._force_io.data
+            for ptr, start in zip(self._ptrs, (3 * self._offsets).tolist()):
+                each(ptr, setter, vel_data)
+                for _ in range(S - 1):  # pymunk zeroes forces after every step
+                    force.num = start
+                    each(ptr, setter, force_data)
+                    space_step(ptr, sub_dt)
+                space_step(ptr, sub_dt)
+        del vel
+        self._read_all()
         if self._clamped:
             self._clamp()
 
-    def _read(self, b: int) -> None:
-        self._io[b].read(self._state[b])
+    def _read_all(self) -> None:
+        """Read every body of every space into the state arrays: one C call per space."""
+        each, getter, data = C[1].cpSpaceEachBody, self._getter, self._get_io.data
+        self._get_io.rewind()
+        for ptr in self._ptrs:
+            each(ptr, getter, data)
+        self._get_io.check()
+        self._state[:] = self._get_io.records[self._dyn_rows].reshape(self._state.shape)
 
     def _clamp(self) -> None:
         clipped = np.clip(self.pos, self._low, self._high)
-        out = np.flatnonzero((clipped != self.pos).any(axis=(1, 2)))
-        if out.size == 0:
+        moved = (clipped != self.pos).any(axis=2)  # [B, K]
+        if not moved.any():
             return
-        self.pos[out] = clipped[out]
-        K = self.n_bodies
-        self._pos_buf[out, :K, 0] = self.angle[out]
-        self._pos_buf[out, :K, 1:] = clipped[out]
-        for b in out:  # dynamic shapes are re-indexed by pymunk at the next step
-            self._io[b].set_pose()
+        self.pos[:] = clipped
+        rows = self._dyn_rows
+        self._pose_rec[rows, 0] = self.angle.reshape(-1)
+        self._pose_rec[rows, 1:] = clipped.reshape(-1, 2)
+        each, setter, pose = C[1].cpSpaceEachBody, self._setter, self._pose_io
+        for i in np.unique(self._space_of[moved.any(axis=1)]).tolist():
+            pose.rewind().num = 3 * int(self._offsets[i])
+            each(self._ptrs[i], setter, pose.data)  # shapes are re-indexed by pymunk at the next step
+
+    # ---------------------------------------------------------------- drawing
+    def env_shapes(self, b: int) -> list[pymunk.Shape]:
+        """Every shape of env ``b`` in its space."""
+        return [] if self.shared else list(self.spaces[b].shapes)
+
+    def env_constraints(self, b: int) -> list[pymunk.Constraint]:
+        """Every constraint of env ``b``."""
+        return [] if self.shared else list(self.spaces[b].constraints)
+
+    def static_shapes(self, b: int) -> list[pymunk.Shape]:
+        """Env ``b``'s static shapes in its space, in build order."""
+        return [s for s in self.env_shapes(b) if s.body.body_type == pymunk.Body.STATIC]
 
 
-class _SpaceIO:
-    """Array I/O and stepping of one space through pymunk's C batch iterators.
+def _new_space() -> pymunk.Space:
+    space = pymunk.Space()  # no pymunk gravity: PhysicsBatch.step applies it, as VMAS does
+    space.collision_slop = COLLISION_SLOP
+    space.collision_bias = COLLISION_BIAS
+    return space
 
-    pymunk's Python wrappers (``pymunk.batch.set_space_bodies``, ``Space.step``) build cffi
-    structs and check callbacks on every call, several microseconds each; calling the same
-    C functions with structs built once is about five times cheaper per env-step. Where
-    pymunk's internals differ (another major version), the public API is used instead.
-    Nothing is added to or removed from a space while it steps, so ``Space.step``'s
-    post-step bookkeeping has nothing to do.
 
-    :param vel: ``[R, 3]`` velocity records to write (vx, vy, angular velocity).
-    :param force: ``[R, 3]`` force records to write (fx, fy, torque).
-    :param pose: ``[R, 3]`` pose records to write (angle, x, y).
+class _Records:
+    """A pymunk batch buffer over a numpy record array: ``num`` is the C iterators' cursor.
+
+    pymunk's getter appends and grows its array when it comes within two floats of the end,
+    so ``slack`` spare records keep it inside the numpy array (``check`` verifies).
     """
 
-    def __init__(
-        self, space: pymunk.Space, vel: NDArray[np.float64], force: NDArray[np.float64], pose: NDArray[np.float64]
-    ) -> None:
-        self.space = space
-        self._buffers = {key: _bound(arr) for key, arr in (("vel", vel), ("force", force), ("pose", pose))}
-        self._get = pb.Buffer()
-        self._fast = _C is not None and hasattr(space, "_space") and hasattr(self._get, "_float_arr")
-        if self._fast:
-            ffi, lib = _C
-            self._ptr = space._space
-            self._setter = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
-            self._getter = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
-            self._data = {
-                key: _batched(ffi, self._buffers[key], fields)
-                for key, fields in (("vel", _VEL), ("force", _FORCE), ("pose", _POS))
-            }
-            self._get_data = _batched(ffi, self._get, _STATE)
-            self._view_ptr: object = None
-            self._view: NDArray[np.float64] | None = None
+    def __init__(self, records: NDArray[np.float64], fields: pb.BodyFields, slack: int = 0) -> None:
+        self.records = np.zeros((records.shape[0] + slack, records.shape[1])) if slack else records
+        self.buffer = pb.Buffer()
+        self.buffer.set_float_buf(self.records.reshape(-1))
+        self._arr = self.buffer._float_arr.arr
+        self.data = C[0].new("pmBatchedData *")
+        self.data.fields = fields.value
+        self.data.floatArray = self.buffer._float_arr
+        self.data.intArray = self.buffer._int_arr
 
-    def _set(self, key: str, fields: pb.BodyFields) -> None:
-        if self._fast:
-            self._buffers[key]._float_arr.num = 0  # the setter reads from the start
-            _C[1].cpSpaceEachBody(self._ptr, self._setter, self._data[key])
-        else:
-            pb.set_space_bodies(self.space, fields, self._buffers[key])
+    def rewind(self) -> object:
+        """Put the cursor at the first record and return the array struct."""
+        arr = self.buffer._float_arr
+        arr.num = 0
+        return arr
 
-    def set_velocity(self) -> None:
-        """Write the velocity records."""
-        self._set("vel", _VEL)
-
-    def set_force(self) -> None:
-        """Write the force records (pymunk clears forces after each step)."""
-        self._set("force", _FORCE)
-
-    def set_pose(self) -> None:
-        """Write the pose records."""
-        self._set("pose", _POS)
-
-    def step(self, dt: float) -> None:
-        """Advance the space by ``dt``."""
-        if self._fast:
-            _C[1].cpSpaceStep(self._ptr, dt)
-        else:
-            self.space.step(dt)
-
-    def read(self, out: NDArray[np.float64]) -> None:
-        """Read (angle, x, y, vx, vy, angular velocity) of every body into ``out`` ``[R, 6]``."""
-        if not self._fast:
-            self._get.clear()
-            pb.get_space_bodies(self.space, _STATE, self._get)
-            out[:] = np.frombuffer(self._get.float_buf(), dtype=np.float64).reshape(out.shape)
-            return
-        records = self._get._float_arr
-        records.num = 0
-        _C[1].cpSpaceEachBody(self._ptr, self._getter, self._get_data)
-        if records.arr != self._view_ptr:  # pymunk grew its array: look at the new one
-            ffi = _C[0]
-            self._view_ptr = records.arr
-            self._view = np.frombuffer(ffi.buffer(records.arr, out.size * 8), dtype=np.float64).reshape(out.shape)
-        out[:] = self._view
+    def check(self) -> None:
+        """Refuse to go on if pymunk moved the array away from the numpy records."""
+        if self.buffer._float_arr.arr != self._arr:
+            raise RuntimeError("pymunk's batch getter outgrew its record array")
 
 
-def _bound(arr: NDArray[np.float64]) -> pb.Buffer:
-    buf = pb.Buffer()
-    buf.set_float_buf(arr.reshape(-1))
-    return buf
+class _World:
+    """One env's space and what its reset needs to put the space back as its build left it."""
+
+    def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body]) -> None:
+        lib = C[1]
+        self.space, self.bodies = space, bodies
+        self._ptr = space._space
+        self.shapes = list(space.shapes)  # build order
+        self._ids = [int(lib.cpShapeGetHashID(s._shape)) for s in self.shapes]
+        if self._ids != sorted(self._ids):
+            raise RuntimeError("pymunk listed the shapes of a space out of their build order")
+        self._counter = int(lib.cpSpaceGetShapeIDCounter(self._ptr))
+        self._geometry = [_geometry(s) for s in self.shapes]
+        self._poses = [(body.position, body.angle) for body in bodies]
+        if any(body.velocity != (0, 0) or body.angular_velocity != 0 for body in bodies):
+            raise ValueError("build() must leave its bodies at rest")
+        self.constraints = list(space.constraints)
+        if any(type(c) is not pymunk.PivotJoint for c in self.constraints):
+            raise NotImplementedError("PhysicsBatch's reset renews PivotJoints only")
+        self._static = [s.body.body_type == pymunk.Body.STATIC for s in self.shapes]
+
+    def rebuild(self) -> None:
+        """Remove every shape, restore the build state of bodies and shapes, add the shapes back."""
+        lib, space = C[1], self.space
+        present = [s for s in self.shapes if s.space is space]
+        space.remove(*present)  # drops the shapes' cached arbiters and tree leaves
+        for body, (position, angle) in zip(self.bodies, self._poses):
+            pymunk.Body.update_position(body, 0.0)  # moves nothing, clears the bias velocity
+            body.velocity, body.angular_velocity = (0.0, 0.0), 0.0
+            body.position, body.angle = position, angle
+        for shape, geometry, hash_id in zip(self.shapes, self._geometry, self._ids):
+            if _geometry(shape) != geometry:
+                _restore(shape, geometry)
+            lib.cpSpaceSetShapeIDCounter(self._ptr, hash_id)
+            space.add(shape)
+        lib.cpSpaceSetShapeIDCounter(self._ptr, self._counter)
+        for k, old in enumerate(self.constraints):
+            new = pymunk.PivotJoint(old.a, old.b, old.anchor_a, old.anchor_b)
+            new.max_force, new.max_bias, new.error_bias = old.max_force, old.max_bias, old.error_bias
+            new.collide_bodies = old.collide_bodies
+            space.remove(old)
+            space.add(new)
+            self.constraints[k] = new
+        lib.cpSpaceSetCurrentTimeStep(self._ptr, 0.0)  # a fresh space's: no cached impulse to scale
+
+    def select_static(self, keep: NDArray[np.bool_]) -> None:
+        statics = [s for s, static in zip(self.shapes, self._static) if static]
+        if keep.shape != (len(statics),):
+            raise ValueError(f"keep has {keep.size} flags for {len(statics)} static shapes")
+        drop = [s for s, k in zip(statics, keep) if not k and s.space is self.space]
+        if drop:
+            self.space.remove(*drop)
 
 
-def _batched(ffi: object, buf: pb.Buffer, fields: pb.BodyFields) -> object:
-    data = ffi.new("pmBatchedData *")
-    data.fields = fields.value
-    data.floatArray = buf._float_arr
-    data.intArray = buf._int_arr
-    return data
+def _geometry(shape: pymunk.Shape) -> tuple[object, ...]:
+    """What a task may change of a shape between episodes."""
+    if isinstance(shape, pymunk.Segment):
+        return (tuple(shape.a), tuple(shape.b), shape.radius)
+    if isinstance(shape, pymunk.Circle):
+        return (shape.radius, tuple(shape.offset))
+    if isinstance(shape, pymunk.Poly):
+        return (tuple(map(tuple, shape.get_vertices())), shape.radius)
+    raise NotImplementedError(f"PhysicsBatch cannot restore a {type(shape).__name__} at reset")
 
 
-def circle(
-    space: pymunk.Space, mass: float, radius: float, *, collide: bool = True, rotatable: bool = False
-) -> pymunk.Body:
-    """A dynamic disc (VMAS ``Sphere``); non-rotatable bodies get infinite moment."""
-    moment = pymunk.moment_for_circle(mass, 0, radius) if rotatable else float("inf")
-    body = pymunk.Body(mass, moment)
-    space.add(body)
-    if collide:
-        shape = pymunk.Circle(body, radius)
-        shape.friction = shape.elasticity = 0.0
-        space.add(shape)
-    return body
-
-
-def segment_shape(
-    body: pymunk.Body, a: tuple[float, float], b: tuple[float, float], radius: float = LINE_MIN_DIST
-) -> pymunk.Segment:
-    """A frictionless segment of VMAS's line thickness on ``body``."""
-    shape = pymunk.Segment(body, a, b, radius)
-    shape.friction = shape.elasticity = 0.0
-    return shape
-
-
-def box_shape(body: pymunk.Body, center: tuple[float, float], size: tuple[float, float]) -> pymunk.Poly:
-    """A frictionless solid box of ``size = (length_x, width_y)`` centred at ``center`` on ``body``."""
-    hx, hy = size[0] / 2, size[1] / 2
-    cx, cy = center
-    shape = pymunk.Poly(body, [(cx - hx, cy - hy), (cx + hx, cy - hy), (cx + hx, cy + hy), (cx - hx, cy + hy)])
-    shape.friction = shape.elasticity = 0.0
-    return shape
-
-
-def set_mass(body: pymunk.Body, mass: float, moment: float | None = None) -> None:
-    """Change a body's mass (and moment) between episodes."""
-    body.mass = float(mass)
-    if moment is not None:
-        body.moment = float(moment)
+def _restore(shape: pymunk.Shape, geometry: tuple[object, ...]) -> None:
+    if isinstance(shape, pymunk.Segment):
+        a, b, radius = geometry
+        shape.unsafe_set_endpoints(a, b)
+        shape.unsafe_set_radius(radius)
+    elif isinstance(shape, pymunk.Circle):
+        radius, offset = geometry
+        shape.unsafe_set_radius(radius)
+        shape.unsafe_set_offset(offset)
+    else:
+        vertices, radius = geometry
+        shape.unsafe_set_vertices(list(vertices))
+        shape.unsafe_set_radius(radius)

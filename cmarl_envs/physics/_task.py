@@ -18,6 +18,7 @@ from cmarl_envs.core.checks import check_bool, check_int
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.core.memory import check_fits
 from cmarl_envs.core.task import BatchedTask
+from cmarl_envs.physics._pymunk import PhysicsBatch
 
 _DISCRETE_9 = np.array([[x, y] for x in (0.0, -1.0, 1.0) for y in (0.0, -1.0, 1.0)])
 _DISCRETE_5 = np.array([[0.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
@@ -39,6 +40,8 @@ class PhysicsTask(BatchedTask):
     #: bytes of one env at the default sizes: its pymunk space (chipmunk's pools) and arrays,
     #: measured over 2,000 envs after a step and rounded down (:mod:`cmarl_envs.core.memory`).
     world_bytes: ClassVar[float] = 150_000
+    #: the engine the task's world runs on (tests swap in the reference engine).
+    physics_engine: ClassVar[type] = PhysicsBatch
 
     def __init__(self, num_envs: int, continuous_actions: bool = False, n_discrete_actions: int = 9) -> None:
         super().__init__(num_envs)

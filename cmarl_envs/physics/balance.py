@@ -71,7 +71,7 @@ from numpy.typing import NDArray
 from cmarl_envs.core.base import CMARLParallelEnv
 from cmarl_envs.core.checks import check_int
 from cmarl_envs.core.context import ContextFeature
-from cmarl_envs.physics._pymunk import LINE_MIN_DIST, PhysicsBatch, box_shape, circle, segment_shape
+from cmarl_envs.physics._shapes import LINE_MIN_DIST, box_shape, circle, segment_shape
 from cmarl_envs.physics._task import PhysicsTask, drag_feature, force_scale_feature
 
 AGENT_RADIUS = 0.03
@@ -126,7 +126,7 @@ class BalanceTask(PhysicsTask):
         super().__init__(num_envs, continuous_actions, n_discrete_actions)
         self.obs_dim, self.state_dim = 16, 16 * n_agents
         self.features = context_features(n_agents)
-        self.world = PhysicsBatch(num_envs, self._build_world, gravity=GRAVITY, y_semidim=1.0)
+        self.world = self.physics_engine(num_envs, self._build_world, gravity=GRAVITY, y_semidim=1.0)
         self.PKG, self.LINE = n_agents, n_agents + 1
         self.goal = np.zeros((num_envs, 2))
         self.line_length = np.full(num_envs, 0.8)
@@ -134,12 +134,12 @@ class BalanceTask(PhysicsTask):
         self._ground = np.zeros(num_envs, bool)
         self._on_goal = np.zeros(num_envs, bool)
 
-    def _build_world(self, space: pymunk.Space) -> list[pymunk.Body]:
+    def _build_world(self, space: pymunk.Space, static: pymunk.Body) -> list[pymunk.Body]:
         agents = [circle(space, 1.0, AGENT_RADIUS) for _ in range(self.n_agents)]
         package = circle(space, 5.0, PACKAGE_RADIUS)
         line = pymunk.Body(LINE_MASS, LINE_MASS * 0.8**2 / 12)
         space.add(line, segment_shape(line, (-0.4, 0.0), (0.4, 0.0)))
-        space.add(box_shape(space.static_body, (0.0, FLOOR_TOP - 0.5), (10.0, 1.0)))
+        space.add(box_shape(static, (0.0, FLOOR_TOP - 0.5), (10.0, 1.0)))
         return [*agents, package, line]
 
     def reset_envs(self, env_ids: NDArray[np.int64], contexts: list[dict[str, Any]]) -> None:

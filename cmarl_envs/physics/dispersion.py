@@ -80,7 +80,7 @@ from cmarl_envs.core.base import CMARLParallelEnv
 from cmarl_envs.core.checks import check_int, check_optional_int, check_real
 from cmarl_envs.core.context import ContextFeature
 from cmarl_envs.core.memory import array_bytes_per_env
-from cmarl_envs.physics._pymunk import PhysicsBatch, circle
+from cmarl_envs.physics._shapes import circle
 from cmarl_envs.physics._task import PhysicsTask, drag_feature, force_scale_feature
 
 AGENT_RADIUS = 0.035
@@ -136,7 +136,7 @@ class DispersionTask(PhysicsTask):
         self.features = context_features(n_agents, n_food)
         self.eat_distance = AGENT_RADIUS + food_radius
         self.food_radius = food_radius
-        self.world = PhysicsBatch(num_envs, self._build_world, x_semidim=POS_RANGE, y_semidim=POS_RANGE)
+        self.world = self.physics_engine(num_envs, self._build_world, x_semidim=POS_RANGE, y_semidim=POS_RANGE)
         self.food = np.zeros((num_envs, n_food, 2))
         self.eaten = np.zeros((num_envs, n_food), bool)
         self._individual = np.zeros((num_envs, n_agents))
@@ -152,7 +152,7 @@ class DispersionTask(PhysicsTask):
     def size_arguments(self) -> str:
         return f"n_agents={self.n_agents}, n_food={self.n_food}"
 
-    def _build_world(self, space: pymunk.Space) -> list[pymunk.Body]:
+    def _build_world(self, space: pymunk.Space, static: pymunk.Body) -> list[pymunk.Body]:
         return [circle(space, 1.0, AGENT_RADIUS, collide=False) for _ in range(self.n_agents)]
 
     def reset_envs(self, env_ids: NDArray[np.int64], contexts: list[dict[str, Any]]) -> None:

@@ -112,7 +112,7 @@ from numpy.typing import NDArray
 from cmarl_envs.core.base import CMARLParallelEnv
 from cmarl_envs.core.checks import check_int
 from cmarl_envs.core.context import ContextFeature
-from cmarl_envs.physics._pymunk import COLLISION_SLOP, LINE_MIN_DIST, PhysicsBatch, circle
+from cmarl_envs.physics._shapes import COLLISION_SLOP, LINE_MIN_DIST, circle
 from cmarl_envs.physics._task import PhysicsTask, drag_feature, force_scale_feature
 
 N_AGENTS = 5
@@ -222,8 +222,7 @@ class PassageTask(PhysicsTask):
         self.obs_dim = 6 + 2 * n_passages
         self.state_dim = self.obs_dim * N_AGENTS
         self.features = context_features()
-        self._gaps = gap_slots(9, n_passages)  # what _build_world leaves out
-        self.world = PhysicsBatch(num_envs, self._build_world, x_semidim=1.0, y_semidim=1.0)
+        self.world = self.physics_engine(num_envs, self._build_world, x_semidim=1.0, y_semidim=1.0)
         self.goal = np.zeros((num_envs, N_AGENTS, 2))
         self.gap_x = np.zeros((num_envs, n_passages))
         self.wall = np.ones((num_envs, N_SLOTS), bool)  # slots that hold a box
@@ -232,13 +231,13 @@ class PassageTask(PhysicsTask):
         self._individual = np.zeros((num_envs, N_AGENTS))
         self._on_goal = np.zeros((num_envs, N_AGENTS), bool)
 
-    def _build_world(self, space: pymunk.Space) -> list[pymunk.Body]:
+    def _build_world(self, space: pymunk.Space, static: pymunk.Body) -> list[pymunk.Body]:
         agents = [circle(space, 1.0, AGENT_RADIUS) for _ in range(N_AGENTS)]
         hx, hy = BOX_HALF
-        for x in np.delete(SLOT_X, self._gaps):
+        for x in SLOT_X:  # a box in every slot; reset_envs leaves the gaps out
             # VMAS's contacts with a box start LINE_MIN_DIST outside it: a rounded box.
             corners = [(x - hx, -hy), (x + hx, -hy), (x + hx, hy), (x - hx, hy)]
-            box = pymunk.Poly(space.static_body, corners, radius=LINE_MIN_DIST)
+            box = pymunk.Poly(static, corners, radius=LINE_MIN_DIST)
             box.friction = box.elasticity = 0.0
             space.add(box)
         return agents
@@ -246,11 +245,12 @@ class PassageTask(PhysicsTask):
     def reset_envs(self, env_ids: NDArray[np.int64], contexts: list[dict[str, Any]]) -> None:
         w = self.world
         for b, ctx in zip(env_ids, contexts):
-            self._gaps = gap_slots(ctx["gap_index"], self.n_passages)
+            gaps = gap_slots(ctx["gap_index"], self.n_passages)
             w.reset_env(b)
             self.wall[b] = True
-            self.wall[b, self._gaps] = False
-            self.gap_x[b] = SLOT_X[self._gaps]
+            self.wall[b, gaps] = False
+            w.select_static(b, self.wall[b])
+            self.gap_x[b] = SLOT_X[gaps]
             c, s = np.cos(ctx["formation_angle"]), np.sin(ctx["formation_angle"])
             slots = PLUS @ np.array([[c, s], [-s, c]])  # [5, 2]: the offsets rotated
             start = np.array([ctx["start_x"], ctx["start_y"]]) + slots

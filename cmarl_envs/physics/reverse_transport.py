@@ -78,7 +78,7 @@ from numpy.typing import NDArray
 from cmarl_envs.core.base import CMARLParallelEnv
 from cmarl_envs.core.checks import check_int
 from cmarl_envs.core.context import ContextFeature
-from cmarl_envs.physics._pymunk import LINE_MIN_DIST, PhysicsBatch, circle, segment_shape
+from cmarl_envs.physics._shapes import LINE_MIN_DIST, circle, segment_shape
 from cmarl_envs.physics._task import PhysicsTask, drag_feature, force_scale_feature
 
 AGENT_RADIUS = 0.03
@@ -145,13 +145,13 @@ class ReverseTransportTask(PhysicsTask):
         super().__init__(num_envs, continuous_actions, n_discrete_actions)
         self.obs_dim, self.state_dim = 10, 10 * n_agents
         self.features = context_features(n_agents)
-        self.world = PhysicsBatch(num_envs, self._build_world, substeps=SUBSTEPS)
+        self.world = self.physics_engine(num_envs, self._build_world, substeps=SUBSTEPS)
         self.PKG = n_agents
         self.goal = np.zeros((num_envs, 2))
         self.prev_dist = np.zeros(num_envs)
         self._on_goal = np.zeros(num_envs, bool)
 
-    def _build_world(self, space: pymunk.Space) -> list[pymunk.Body]:
+    def _build_world(self, space: pymunk.Space, static: pymunk.Body) -> list[pymunk.Body]:
         agents = [circle(space, 1.0, AGENT_RADIUS) for _ in range(self.n_agents)]
         package = pymunk.Body(PACKAGE_MASS, float("inf"))  # translates, never rotates
         hx, hy = PACKAGE_LENGTH / 2, PACKAGE_WIDTH / 2

@@ -76,7 +76,7 @@ from numpy.typing import NDArray
 from cmarl_envs.core.base import CMARLParallelEnv
 from cmarl_envs.core.checks import check_int
 from cmarl_envs.core.context import ContextFeature
-from cmarl_envs.physics._pymunk import PhysicsBatch, circle, segment_shape
+from cmarl_envs.physics._shapes import circle, segment_shape
 from cmarl_envs.physics._task import PhysicsTask, drag_feature, force_scale_feature
 
 AGENT_RADIUS = 0.03
@@ -142,7 +142,7 @@ class WheelTask(PhysicsTask):
         super().__init__(num_envs, continuous_actions, n_discrete_actions)
         self.obs_dim, self.state_dim = 13, 13 * n_agents
         self.features = context_features(n_agents)
-        self.world = PhysicsBatch(num_envs, self._build_world)
+        self.world = self.physics_engine(num_envs, self._build_world)
         self.LINE = n_agents
         self.line_length = np.full(num_envs, LINE_LENGTH)
         self.desired_velocity = np.full(num_envs, DESIRED_VELOCITY)
@@ -150,11 +150,11 @@ class WheelTask(PhysicsTask):
         self._error_sum = np.zeros(num_envs)
         self._steps = np.zeros(num_envs, np.int64)
 
-    def _build_world(self, space: pymunk.Space) -> list[pymunk.Body]:
+    def _build_world(self, space: pymunk.Space, static: pymunk.Body) -> list[pymunk.Body]:
         agents = [circle(space, 1.0, AGENT_RADIUS) for _ in range(self.n_agents)]
         line = pymunk.Body(LINE_MASS, LINE_MASS * LINE_LENGTH**2 / 12)
         space.add(line, segment_shape(line, (-LINE_LENGTH / 2, 0.0), (LINE_LENGTH / 2, 0.0)))
-        space.add(pymunk.PivotJoint(space.static_body, line, (0.0, 0.0), (0.0, 0.0)))
+        space.add(pymunk.PivotJoint(static, line, (0.0, 0.0), (0.0, 0.0)))
         return [*agents, line]
 
     def reset_envs(self, env_ids: NDArray[np.int64], contexts: list[dict[str, Any]]) -> None:

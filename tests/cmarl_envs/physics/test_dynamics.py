@@ -101,7 +101,11 @@ def test_matches_vmas_dispersion_step_for_step():
 
 @pytest.mark.parametrize("name", [n for n in TASK_NAMES if n in ("balance", "passage", "reverse_transport", "wheel")])
 def test_direct_pymunk_calls_match_the_public_api(name, monkeypatch):
-    from cmarl_envs.physics import _pymunk
+    # The engine calls pymunk's C iterators directly; the reference engine can use pymunk's
+    # public batch API instead: the two must agree bit for bit.
+    from cmarl_envs.physics import _space_io
+    from cmarl_envs.physics._pymunk_reference import ReferencePhysicsBatch
+    from cmarl_envs.physics._task import PhysicsTask
 
     actions = np.random.default_rng(0).integers(0, 9, size=(40, 5))
 
@@ -114,10 +118,11 @@ def test_direct_pymunk_calls_match_the_public_api(name, monkeypatch):
             trace.append(np.stack(list(obs.values())))
             if not env.agents:
                 break
-        return env.task.world._io[0]._fast, np.stack(trace)
+        return env.task.world, np.stack(trace)
 
-    fast, direct = run()
-    monkeypatch.setattr(_pymunk, "_C", None)
-    slow, public = run()
-    assert fast and not slow
+    world, direct = run()
+    monkeypatch.setattr(_space_io, "C", None)
+    monkeypatch.setattr(PhysicsTask, "physics_engine", ReferencePhysicsBatch)
+    reference, public = run()
+    assert type(world).__name__ == "PhysicsBatch" and not reference._io[0].fast
     np.testing.assert_array_equal(direct, public)

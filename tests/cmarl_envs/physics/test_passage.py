@@ -92,13 +92,12 @@ def test_observation_layout_and_plus_formation():
 def test_the_wall_has_a_box_in_every_slot_but_the_gaps():
     env = cmarl_envs.make("passage", n_passages=4)
     env.reset(seed=0, options={"context": _pinned(gap_index=2)})
-    space = env.task.world.spaces[0]
-    boxes = sorted(round(s.bb.center().x, 4) for s in space.static_body.shapes)
+    boxes = sorted(round(s.bb.center().x, 4) for s in env.task.world.static_shapes(0))
     expected = sorted(round(float(x), 4) for k, x in enumerate(SLOT_X) if k not in (2, 7, 12, 17))
     assert boxes == expected and len(boxes) == N_SLOTS - 4
     env = cmarl_envs.make("passage", n_passages=N_SLOTS)
     env.reset(seed=0)
-    assert not env.task.world.spaces[0].static_body.shapes, "20 gaps: no wall at all"
+    assert not env.task.world.static_shapes(0), "20 gaps: no wall at all"
 
 
 def test_agents_driven_into_each_other_pay_the_collision_penalty():
