@@ -7,7 +7,9 @@ PYTHON ?= python3
 # CI pins the CPU build that lies on its machine; elsewhere pip picks your usual torch.
 TORCH_SPEC ?= torch>=2.2
 # ray: tests/caid_algo/test_sweep.py runs sweeps on a local Ray; docs: tests/test_docs_site.py builds the site
-EXTRAS ?= dev,bench,ray,docs,interop
+# benchmarl: tests/cmarl_envs/test_interop_benchmarl.py; BenchMARL itself is installed --no-deps (see pyproject.toml)
+EXTRAS ?= dev,bench,ray,docs,interop,benchmarl
+BENCHMARL_SPEC ?= benchmarl==1.5.2
 PY := $(VENV)/bin/python
 
 .PHONY: demo gifs test lint bench clean
@@ -17,6 +19,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "$(TORCH_SPEC)"
 	$(PY) -m pip install --quiet -e ".[$(EXTRAS)]"
+	$(if $(findstring benchmarl,$(EXTRAS)),$(PY) -m pip install --quiet --no-deps "$(BENCHMARL_SPEC)")
 	touch $@
 
 demo: $(VENV)/.installed

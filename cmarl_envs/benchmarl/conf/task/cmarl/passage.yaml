@@ -1,0 +1,5 @@
+# BenchMARL task cmarl/passage: cmarl_envs.make('passage', **this file); every key is an env argument.
+max_cycles: 500  # the episode limit, BenchMARL's max_steps
+context_distribution: train  # or test: the held-out contexts
+permute_agents: true  # a new agent-to-entity map each episode
+hide_context: true  # agents observe no context feature
