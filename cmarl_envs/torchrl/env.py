@@ -1,8 +1,10 @@
 """A native batched TorchRL env: B episodes of one cmarl task, stepped by one call of our batched step.
 
-:class:`NativeTorchRLEnv` drives a :class:`~cmarl_envs.core.vector.BatchedJointVectorEnv` (the
-engine behind ``gymnasium.make_vec``) and speaks TorchRL's multi-agent layout
-(:mod:`cmarl_envs.torchrl.specs`). The simulation runs on the CPU; every tensor is on ``device``.
+:class:`NativeTorchRLEnv` drives our Gymnasium vector env (the engine behind ``gymnasium.make_vec``):
+:class:`~cmarl_envs.core.vector.BatchedJointVectorEnv` in this process, or
+:class:`~cmarl_envs.core.sharded_vector.ShardedVectorEnv` over worker processes (traffic, one
+SUMO per process, always), and speaks TorchRL's multi-agent layout (:mod:`cmarl_envs.torchrl.specs`).
+The simulation runs on the CPU; every tensor is on ``device``.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from gymnasium.vector import VectorEnv
 from numpy.typing import NDArray
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
@@ -22,14 +25,59 @@ from cmarl_envs.core.registry import NATIVE_VECTOR_FAMILIES, PRESETS, family, ta
 from cmarl_envs.core.vector import BatchedJointVectorEnv
 from cmarl_envs.torchrl.specs import CONTEXT, DONE_KEYS, EPISODE, GROUP, Layout, context_sizes, make_specs, torch_dtype
 
+_NUMPY = {torch.float32: np.float32, torch.int64: np.int64, torch.bool: np.bool_}
+
+
+def probe_layout(vec: BatchedJointVectorEnv) -> Layout:
+    """The sizes of ``vec``'s task, and its episode statistics' names and dtypes from one (unseeded) reset."""
+    vec.reset()
+    eng, task = vec.engine, vec.task
+    return Layout(
+        n_agents=task.n_agents,
+        obs_dim=eng.obs_dim,
+        state_dim=task.state_dim,
+        n_actions=task.n_actions,
+        continuous_shape=task.continuous_shape,
+        episode_stats={k: np.asarray(v).dtype for k, v in eng.episode_info(0).items()},
+        context_sizes=context_sizes(task.features),
+    )
+
+
+def vector_backend(
+    name: str, num_envs: int, num_workers: int | None, kwargs: dict[str, Any]
+) -> tuple[VectorEnv, Layout]:
+    """Our vector env of ``num_envs`` episodes of task ``name`` (sharded over ``num_workers``), and its layout."""
+    task_class = task_module(name).task_class
+    kwargs = {**PRESETS.get(name, {}), **kwargs}
+    if family(name) not in NATIVE_VECTOR_FAMILIES and num_envs > 1:
+        if num_workers not in (None, num_envs):
+            raise ValueError(
+                f"num_workers={shown(num_workers)}: {name} runs one simulation per process, so num_workers "
+                f"must be num_envs={num_envs} (or None)"
+            )
+        num_workers = num_envs
+    if num_workers is None or (is_integer(num_workers) and num_workers == 1):
+        vec = BatchedJointVectorEnv(task_class, num_envs=num_envs, **kwargs)
+        return vec, probe_layout(vec)
+    from cmarl_envs.core.sharded_vector import ShardedVectorEnv  # it checks num_workers
+
+    probe = BatchedJointVectorEnv(task_class, num_envs=1, **kwargs)  # closed before the workers start (libsumo)
+    try:
+        layout = probe_layout(probe)
+    finally:
+        probe.close()
+    return ShardedVectorEnv(task_class, num_envs=num_envs, num_workers=num_workers, **kwargs), layout
+
 
 class NativeTorchRLEnv(EnvBase):
     """Task ``name`` as a TorchRL env of ``batch_size=[num_envs]`` (``[]`` when ``num_envs`` is None).
 
-    :param name: a task of :func:`cmarl_envs.list_envs`; every family, though traffic allows
-        one episode per process only (``num_envs`` None or 1; :func:`make_torchrl_env` batches it).
+    :param name: a task of :func:`cmarl_envs.list_envs`.
     :param num_envs: B, the episodes stepped together; ``None`` gives one unbatched episode,
         the form ``SerialEnv`` and ``ParallelEnv`` stack.
+    :param num_workers: physics and skirmish: ``None`` or 1 steps all B in this process, W >= 2
+        shards them over W processes (``make_vec(..., num_workers=W)``). Traffic always runs one
+        SUMO per worker process (W = B).
     :param device: where the tensors live (the simulation stays on the CPU).
     :param seed: seeds the first reset: env ``i`` gets ``seed + i``, as ``make_vec(...).reset(seed=seed)``.
     :param kwargs: the env's and the task's arguments, as :func:`cmarl_envs.make` takes them.
@@ -44,6 +92,7 @@ class NativeTorchRLEnv(EnvBase):
         name: str,
         num_envs: int | None = None,
         *,
+        num_workers: int | None = None,
         device: Any = "cpu",
         seed: int | None = None,
         **kwargs: Any,
@@ -51,18 +100,13 @@ class NativeTorchRLEnv(EnvBase):
         task_module(name)  # unknown names: the registry's message
         batched = num_envs is not None
         B = check_int("num_envs", num_envs, low=1) if batched else 1
-        if family(name) not in NATIVE_VECTOR_FAMILIES and B > 1:
-            raise ValueError(
-                f"num_envs={num_envs}: {name} runs one simulation per process; use "
-                f"cmarl_envs.torchrl.make_torchrl_env({name!r}, num_envs={num_envs}) (a ParallelEnv of them)"
-            )
         if "render_mode" in kwargs:
             raise TypeError("render_mode: the native TorchRL env does not render; use cmarl_envs.make for frames")
+        if seed is not None and not is_integer(seed):
+            raise TypeError(f"seed must be None or an integer >= 0, got {shown(seed)}")
         self.name, self.num_envs, self.batched = name, B, batched
-        task_class = task_module(name).task_class
-        self._vec = BatchedJointVectorEnv(task_class, num_envs=B, **{**PRESETS.get(name, {}), **kwargs})
+        self._vec, self.layout = vector_backend(name, B, num_workers, kwargs)
         super().__init__(device=device, batch_size=torch.Size([B] if batched else []))
-        self.layout = self._probe_layout()
         specs = make_specs(self.layout, B, self.device)
         if not batched:  # built for one env, then the batch dimension dropped
             specs = {k: v.squeeze(0) for k, v in specs.items()}
@@ -79,32 +123,16 @@ class NativeTorchRLEnv(EnvBase):
         if seed is not None:
             self.set_seed(seed)
 
-    # ------------------------------------------------------------------ set-up
-    def _probe_layout(self) -> Layout:
-        """The sizes, and the episode statistics' names and dtypes from one (unseeded) reset."""
-        vec = self._vec
-        vec.reset()
-        eng, task = vec.engine, vec.task
-        stats = {k: np.asarray(v).dtype for k, v in eng.episode_info(0).items()}
-        return Layout(
-            n_agents=task.n_agents,
-            obs_dim=eng.obs_dim,
-            state_dim=task.state_dim,
-            n_actions=task.n_actions,
-            continuous_shape=task.continuous_shape,
-            episode_stats=stats,
-            context_sizes=context_sizes(task.features),
-        )
-
+    # ------------------------------------------------------------------ access
     @property
-    def vector_env(self) -> BatchedJointVectorEnv:
-        """The Gymnasium vector env underneath (its ``engine.contexts`` and ``engine.context_ids``)."""
+    def vector_env(self) -> VectorEnv:
+        """Our Gymnasium vector env underneath (in process: its ``engine`` holds ``contexts`` and ``context_ids``)."""
         return self._vec
 
     @property
     def group_map(self) -> dict[str, list[str]]:
         """``{"agents": [agent_0, ...]}``, as ``VmasEnv.group_map``."""
-        return {GROUP: list(self._vec.engine.agent_names)}
+        return {GROUP: [f"agent_{i}" for i in range(self.layout.n_agents)]}
 
     # ------------------------------------------------------------------ seeding
     def _set_seed(self, seed: int | None) -> None:
@@ -174,8 +202,10 @@ class NativeTorchRLEnv(EnvBase):
         B, n, dev = self.num_envs, self.layout.n_agents, self.device
 
         def t(x: NDArray[Any], dtype: torch.dtype = torch.float32) -> torch.Tensor:
-            # a copy: a stored trajectory must not alias arrays the engine may reuse
-            return torch.tensor(x, dtype=dtype, device=dev)
+            # a copy: a stored trajectory must not alias arrays the engine may reuse (from_numpy of a copy:
+            # a quarter of torch.tensor's fixed cost, which counts at small B)
+            out = torch.from_numpy(np.array(x, dtype=_NUMPY[dtype], copy=True))
+            return out if dev.type == "cpu" else out.to(dev)
 
         done = self._terminated | self._truncated
         flags = {"done": done, "terminated": self._terminated, "truncated": self._truncated}
@@ -213,29 +243,14 @@ class NativeTorchRLEnv(EnvBase):
 
 
 def make_torchrl_env(
-    name: str, num_envs: int = 1, *, device: Any = "cpu", seed: int | None = None, **kwargs: Any
-) -> EnvBase:
-    """Task ``name`` as a TorchRL env of ``batch_size=[num_envs]``.
-
-    Physics and skirmish: one :class:`NativeTorchRLEnv` (one batched step for all B). Traffic
-    (one SUMO per process): a TorchRL ``ParallelEnv`` of B one-episode native envs in worker
-    processes, env ``i`` seeded ``seed + i`` at its first reset, under TorchRL's ``ActionMask``
-    transform (the stacked spec would otherwise carry no per-step masks).
-    """
-    num_envs = check_int("num_envs", num_envs, low=1)
-    if seed is not None and not is_integer(seed):
-        raise TypeError(f"seed must be None or an integer >= 0, got {shown(seed)}")
-    if family(name) in NATIVE_VECTOR_FAMILIES:
-        return NativeTorchRLEnv(name, num_envs, device=device, seed=seed, **kwargs)
-    from functools import partial
-
-    from torchrl.envs import ActionMask, ParallelEnv, TransformedEnv
-
-    makers = [
-        partial(NativeTorchRLEnv, name, None, device="cpu", seed=None if seed is None else seed + i, **kwargs)
-        for i in range(num_envs)
-    ]
-    # The workers' specs hold their masks; the parent's stacked spec does not: ActionMask carries them over.
-    return TransformedEnv(
-        ParallelEnv(num_envs, makers, device=device), ActionMask((GROUP, "action"), (GROUP, "action_mask"))
-    )
+    name: str,
+    num_envs: int = 1,
+    *,
+    num_workers: int | None = None,
+    device: Any = "cpu",
+    seed: int | None = None,
+    **kwargs: Any,
+) -> NativeTorchRLEnv:
+    """Task ``name`` as a TorchRL env of ``batch_size=[num_envs]`` (:class:`NativeTorchRLEnv`, batched)."""
+    return NativeTorchRLEnv(name, check_int("num_envs", num_envs, low=1), num_workers=num_workers, device=device,
+                            seed=seed, **kwargs)  # fmt: skip

@@ -138,7 +138,7 @@ def test_bad_arguments_name_themselves():
     with pytest.raises(ValueError, match="unknown task"):
         NativeTorchRLEnv("balanse", 2)
     with pytest.raises(ValueError, match="one simulation per process"):
-        NativeTorchRLEnv("traffic_grid3x4", 2)
+        NativeTorchRLEnv("traffic_grid3x4", 2, num_workers=1)
     with pytest.raises(TypeError, match="render_mode"):
         NativeTorchRLEnv("balance", 2, render_mode="rgb_array")
     with pytest.raises(TypeError, match="seed"):
@@ -152,12 +152,27 @@ def test_bad_arguments_name_themselves():
 
 @pytest.mark.sumo
 def test_traffic_batches_over_worker_processes():
-    env = make_torchrl_env("traffic_grid3x4", 2, seed=0, max_cycles=3)  # a ParallelEnv: one SUMO per worker
+    env = make_torchrl_env("traffic_grid3x4", 2, seed=0, max_cycles=3)  # sharded: one SUMO per worker process
     try:
         check_env_specs(env, seed=0)
-        td = env.rollout(4, break_when_any_done=False)  # random actions under the stacked masks
+        td = env.rollout(4, break_when_any_done=False)  # random actions under the masks
         assert td.batch_size == (2, 4)
         assert td["agents", "action_mask"].gather(-1, td["agents", "action"].unsqueeze(-1)).all()
         assert td["next", "episode", "length"][:, 2, 0].tolist() == [3, 3]
     finally:
         env.close()
+
+
+def test_sharded_physics_steps_as_one_process():
+    envs = [NativeTorchRLEnv("balance", 4, num_workers=w, seed=3, max_cycles=5) for w in (None, 2)]
+    try:
+        tds = [env.reset() for env in envs]
+        actions = torch.as_tensor(np.random.default_rng(0).integers(0, 9, size=(7, 4, 4)))
+        for t in range(7):
+            for k, env in enumerate(envs):
+                tds[k]["agents", "action"] = actions[t]
+                tds[k] = env.step_and_maybe_reset(tds[k])[1]
+            torch.testing.assert_close(tds[0]["agents", "observation"], tds[1]["agents", "observation"])
+    finally:
+        for env in envs:
+            env.close()
