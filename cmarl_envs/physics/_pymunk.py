@@ -53,6 +53,7 @@ episode is the reference engine's bit for bit (``tests/cmarl_envs/physics/``).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -139,6 +140,9 @@ class PhysicsBatch:
                 self.spaces.append(space)
             self._space_of = np.arange(num_envs)
         self._fresh = np.zeros(num_envs, bool)
+        #: seconds spent in each part of ``step`` (records computed, C calls, read, clamp) when a
+        #: dict (benchmarks/physics_throughput.py sets it); ``None``: not timed.
+        self.timings: dict[str, float] | None = None
         self._bind_records()
         #: (angle, x, y, vx, vy, angular velocity) of every dynamic body ``[B, K, 6]``; the
         #: named arrays are views of it.
@@ -161,6 +165,9 @@ class PhysicsBatch:
         self.inv_mass = np.zeros((num_envs, K))
         self.inv_moment = np.zeros((num_envs, K))
         self._read_all()
+        #: (angle, x, y) of every body as built, and as placed for the next ``sync``.
+        self._build_pose = self._state[..., :3].copy()
+        self._placed = self._build_pose.copy()
 
     def _checked(self, bodies: list[pymunk.Body]) -> list[pymunk.Body]:
         if len(bodies) != self.n_bodies:
@@ -170,19 +177,19 @@ class PhysicsBatch:
     def _bind_records(self) -> None:
         """One record buffer for all spaces, in loop order; each space's dynamic bodies come first."""
         K = self.n_bodies
-        counts, rows, poses, start = [], [], [], 0
+        counts, poses, start = [], [], 0
         envs_of = [np.flatnonzero(self._space_of == i) for i in range(len(self.spaces))]
         for space, envs in zip(self.spaces, envs_of):
             ids = record_ids(space)
             if list(ids[: envs.size * K]) != [body.id for b in envs for body in self.bodies[b]]:
                 raise RuntimeError("build() must add its returned dynamic bodies first, in order")
             counts.append(len(ids))
-            rows.append(start + np.arange(envs.size * K))
             poses.append(record_poses(space))
             start += len(ids)
         self._counts = np.array(counts)
         self._offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])  # first record of each space
-        self._dyn_rows = np.concatenate(rows)  # [B * K] record of each dynamic body, env-major
+        if not self.shared and len(set(counts)) != 1:
+            raise RuntimeError("build() must give every env's space the same bodies")
         self._vel_rec = np.zeros((start, 3))
         self._force_rec = np.zeros((start, 3))
         self._pose_rec = np.concatenate(poses)  # static bodies keep their build pose
@@ -195,6 +202,18 @@ class PhysicsBatch:
         self._pose_io = _Records(self._pose_rec, POSE)
         self._get_io = _Records(np.zeros((start, 6)), STATE, slack=2)
         self._n_records = start
+        # [B, K, width] views of the dynamic records: every space holds the same records
+        # (one env each, or all envs' bodies first), so a reshape finds them without a gather.
+        self._vel_dyn = self._dynamic(self._vel_rec)
+        self._force_dyn = self._dynamic(self._force_rec)
+        self._pose_dyn = self._dynamic(self._pose_rec)
+        self._get_dyn = self._dynamic(self._get_io.records)
+
+    def _dynamic(self, records: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The ``[B, K, width]`` view of the dynamic bodies' rows of a record array."""
+        B, K, width = self.num_envs, self.n_bodies, records.shape[1]
+        per_env = B * K if self.shared else int(self._counts[0])
+        return records[: B * per_env].reshape(-1, per_env, width)[:, :K].reshape(B, K, width)
 
     # ------------------------------------------------------------------ reset
     def reset_env(self, b: int) -> list[pymunk.Body]:
@@ -204,6 +223,7 @@ class PhysicsBatch:
         """
         if not self.shared:
             self._worlds[b].rebuild()
+        self._placed[b] = self._build_pose[b]
         self._fresh[b] = True
         return self.bodies[b]
 
@@ -214,22 +234,28 @@ class PhysicsBatch:
         self._worlds[b].select_static(np.asarray(keep, bool))
 
     def place(self, b: int, k: int, position: tuple[float, float], angle: float = 0.0) -> None:
-        """Put body ``k`` of env ``b`` at rest at ``position`` and ``angle``."""
-        body = self.bodies[b][k]
-        body.position = (float(position[0]), float(position[1]))
-        body.angle = float(angle)
-        body.velocity = (0.0, 0.0)
-        body.angular_velocity = 0.0
-        body.force = (0.0, 0.0)
-        body.torque = 0.0
+        """Put body ``k`` of env ``b`` at rest at ``position`` and ``angle`` (written to pymunk by ``sync``)."""
+        self._placed[b, k] = (angle, position[0], position[1])
 
     def sync(self, env_ids: NDArray[np.int64] | list[int]) -> None:
-        """Refresh the arrays of ``env_ids`` from pymunk after a reset."""
+        """Write the placed bodies of ``env_ids`` to pymunk, at rest, and refresh the arrays after a reset."""
         env_ids = np.asarray(env_ids, np.int64)
         stale = env_ids[~self._fresh[env_ids]]
         if stale.size:
             raise RuntimeError(f"env {stale[0]} was reset without PhysicsBatch.reset_env({stale[0]}) first")
         self._fresh[env_ids] = False
+        if self.shared:  # the writes cover every body of the space: the others keep their state
+            self._pose_dyn[:] = self._state[..., :3]
+            self._vel_dyn[:] = self._state[..., 3:]
+        self._pose_dyn[env_ids] = self._placed[env_ids]
+        self._vel_dyn[env_ids] = 0.0
+        self._force_dyn[env_ids] = 0.0
+        each, setter = C[1].cpSpaceEachBody, self._setter
+        for i in np.unique(self._space_of[env_ids]).tolist():
+            start = 3 * int(self._offsets[i])
+            for io in (self._pose_io, self._vel_io, self._force_io):
+                io.rewind().num = start
+                each(self._ptrs[i], setter, io.data)
         self._read_all()  # reads every env, the others unchanged: cheaper than one call per env
         for b in env_ids:
             bodies = self.bodies[b]
@@ -242,16 +268,18 @@ class PhysicsBatch:
     # ------------------------------------------------------------------- step
     def step(self) -> None:
         """One control step of every env: drag, then ``substeps`` substeps under the held forces."""
+        clock = time.perf_counter if self.timings is not None else None
+        t0 = clock() if clock else 0.0
         S = self.substeps
         sub_dt = self.dt / S
-        rows = self._dyn_rows
         accel = self.force * self.inv_mass[..., None] + self._gravity_vec  # [B, K, 2]
         keep = 1.0 - self.drag
-        self._vel_rec[rows, :2] = (self.vel * keep[..., None] + accel * sub_dt).reshape(-1, 2)
-        self._vel_rec[rows, 2] = (self.angvel * keep + self.torque * self.inv_moment * sub_dt).reshape(-1)
+        self._vel_dyn[..., :2] = self.vel * keep[..., None] + accel * sub_dt
+        self._vel_dyn[..., 2] = self.angvel * keep + self.torque * self.inv_moment * sub_dt
         lib = C[1]
         each, space_step, setter = lib.cpSpaceEachBody, lib.cpSpaceStep, self._setter
         vel, vel_data = self._vel_io.rewind(), self._vel_io.data
+        t1 = clock() if clock else 0.0
         if S == 1:
             for ptr in self._ptrs:
                 each(ptr, setter, vel_data)
@@ -259,8 +287,8 @@ class PhysicsBatch:
         else:
             # pymunk adds f/m sub_dt to v at the end of a substep, after moving the bodies:
             # that is the velocity of the next substep, so substeps 1.. need only the force.
-            self._force_rec[rows, :2] = (self.force + self.mass[..., None] * self._gravity_vec).reshape(-1, 2)
-            self._force_rec[rows, 2] = self.torque.reshape(-1)
+            self._force_dyn[..., :2] = self.force + self.mass[..., None] * self._gravity_vec
+            self._force_dyn[..., 2] = self.torque
             force, force_data = self._force_io.rewind(), self._force_io.data
             for ptr, start in zip(self._ptrs, (3 * self._offsets).tolist()):
                 each(ptr, setter, vel_data)
@@ -270,9 +298,15 @@ class PhysicsBatch:
                     space_step(ptr, sub_dt)
                 space_step(ptr, sub_dt)
         del vel
+        t2 = clock() if clock else 0.0
         self._read_all()
+        t3 = clock() if clock else 0.0
         if self._clamped:
             self._clamp()
+        if clock:
+            parts = {"records": t1 - t0, "C calls": t2 - t1, "read": t3 - t2, "clamp": clock() - t3}
+            for key, seconds in parts.items():
+                self.timings[key] = self.timings.get(key, 0.0) + seconds
 
     def _read_all(self) -> None:
         """Read every body of every space into the state arrays: one C call per space."""
@@ -281,7 +315,7 @@ class PhysicsBatch:
         for ptr in self._ptrs:
             each(ptr, getter, data)
         self._get_io.check()
-        self._state[:] = self._get_io.records[self._dyn_rows].reshape(self._state.shape)
+        self._state[:] = self._get_dyn
 
     def _clamp(self) -> None:
         clipped = np.clip(self.pos, self._low, self._high)
@@ -289,9 +323,8 @@ class PhysicsBatch:
         if not moved.any():
             return
         self.pos[:] = clipped
-        rows = self._dyn_rows
-        self._pose_rec[rows, 0] = self.angle.reshape(-1)
-        self._pose_rec[rows, 1:] = clipped.reshape(-1, 2)
+        self._pose_dyn[..., 0] = self.angle
+        self._pose_dyn[..., 1:] = clipped
         each, setter, pose = C[1].cpSpaceEachBody, self._setter, self._pose_io
         for i in np.unique(self._space_of[moved.any(axis=1)]).tolist():
             pose.rewind().num = 3 * int(self._offsets[i])
@@ -359,38 +392,70 @@ class _World:
         if self._ids != sorted(self._ids):
             raise RuntimeError("pymunk listed the shapes of a space out of their build order")
         self._counter = int(lib.cpSpaceGetShapeIDCounter(self._ptr))
-        self._geometry = [_geometry(s) for s in self.shapes]
-        self._poses = [(body.position, body.angle) for body in bodies]
+        self._static = [s.body.body_type == pymunk.Body.STATIC for s in self.shapes]
+        # Static geometry is never changed by a task (passage varies its wall by select_static),
+        # so only the dynamic shapes' geometry is restored.
+        self._geometry = [None if static else _geometry(s) for s, static in zip(self.shapes, self._static)]
+        self._segments = [k for k, s in enumerate(self.shapes) if isinstance(s, pymunk.Segment) and not self._static[k]]
+        self._circles = [k for k, s in enumerate(self.shapes) if isinstance(s, pymunk.Circle) and not self._static[k]]
+        polys = [s for s, static in zip(self.shapes, self._static) if isinstance(s, pymunk.Poly) and not static]
+        if polys or len(self._segments) + len(self._circles) + self._static.count(True) != len(self.shapes):
+            raise NotImplementedError("PhysicsBatch restores circles and segments on dynamic bodies only")
+        self._body_ptrs = [body._body for body in bodies]
+        self._poses = [(tuple(body.position), body.angle) for body in bodies]
         if any(body.velocity != (0, 0) or body.angular_velocity != 0 for body in bodies):
             raise ValueError("build() must leave its bodies at rest")
         self.constraints = list(space.constraints)
         if any(type(c) is not pymunk.PivotJoint for c in self.constraints):
             raise NotImplementedError("PhysicsBatch's reset renews PivotJoints only")
-        self._static = [s.body.body_type == pymunk.Body.STATIC for s in self.shapes]
+        self._joints = [
+            (
+                c.a._body,
+                c.b._body,
+                tuple(c.anchor_a),
+                tuple(c.anchor_b),
+                (c.max_force, c.max_bias, c.error_bias, c.collide_bodies),
+            )
+            for c in self.constraints
+        ]
 
     def rebuild(self) -> None:
         """Remove every shape, restore the build state of bodies and shapes, add the shapes back."""
-        lib, space = C[1], self.space
-        present = [s for s in self.shapes if s.space is space]
-        space.remove(*present)  # drops the shapes' cached arbiters and tree leaves
-        for body, (position, angle) in zip(self.bodies, self._poses):
-            pymunk.Body.update_position(body, 0.0)  # moves nothing, clears the bias velocity
-            body.velocity, body.angular_velocity = (0.0, 0.0), 0.0
-            body.position, body.angle = position, angle
-        for shape, geometry, hash_id in zip(self.shapes, self._geometry, self._ids):
-            if _geometry(shape) != geometry:
-                _restore(shape, geometry)
-            lib.cpSpaceSetShapeIDCounter(self._ptr, hash_id)
-            space.add(shape)
-        lib.cpSpaceSetShapeIDCounter(self._ptr, self._counter)
-        for k, old in enumerate(self.constraints):
-            new = pymunk.PivotJoint(old.a, old.b, old.anchor_a, old.anchor_b)
-            new.max_force, new.max_bias, new.error_bias = old.max_force, old.max_bias, old.error_bias
-            new.collide_bodies = old.collide_bodies
-            space.remove(old)
-            space.add(new)
-            self.constraints[k] = new
-        lib.cpSpaceSetCurrentTimeStep(self._ptr, 0.0)  # a fresh space's: no cached impulse to scale
+        lib, space, ptr = C[1], self.space, self._ptr
+        # Direct C calls for the shapes pymunk lists as present, which stay so; pymunk's own
+        # calls for those select_static removed, so that pymunk's lists stay right.
+        listed = [s.space is space for s in self.shapes]
+        for shape, present in zip(self.shapes, listed):
+            if present:  # drops the shape's cached arbiters and its tree leaf and pairs
+                lib.cpSpaceRemoveShape(ptr, shape._shape)
+        for body, (position, angle) in zip(self._body_ptrs, self._poses):
+            lib.cpBodyUpdatePosition(body, 0.0)  # moves nothing, clears the bias velocity
+            lib.cpBodySetVelocity(body, (0.0, 0.0))
+            lib.cpBodySetAngularVelocity(body, 0.0)
+            lib.cpBodySetPosition(body, position)
+            lib.cpBodySetAngle(body, angle)
+        for k in self._segments + self._circles:  # only where a task changed it (see _geometry)
+            shape, built = self.shapes[k], self._geometry[k]
+            if _geometry(shape) != built:
+                _restore(shape, built)
+        for shape, hash_id, present in zip(self.shapes, self._ids, listed):
+            lib.cpSpaceSetShapeIDCounter(ptr, hash_id)
+            if present:
+                lib.cpSpaceAddShape(ptr, shape._shape)
+            else:
+                space.add(shape)
+        lib.cpSpaceSetShapeIDCounter(ptr, self._counter)
+        for joint, (a, b, anchor_a, anchor_b, settings) in zip(self.constraints, self._joints):
+            # Initialised in place, as pymunk.PivotJoint does a new one: the accumulated impulse is zero.
+            lib.cpSpaceRemoveConstraint(ptr, joint._constraint)
+            lib.cpPivotJointInit(C[0].cast("cpPivotJoint *", joint._constraint), a, b, anchor_a, anchor_b)
+            max_force, max_bias, error_bias, collide = settings
+            lib.cpConstraintSetMaxForce(joint._constraint, max_force)
+            lib.cpConstraintSetMaxBias(joint._constraint, max_bias)
+            lib.cpConstraintSetErrorBias(joint._constraint, error_bias)
+            lib.cpConstraintSetCollideBodies(joint._constraint, collide)
+            lib.cpSpaceAddConstraint(ptr, joint._constraint)
+        lib.cpSpaceSetCurrentTimeStep(ptr, 0.0)  # a fresh space's: no cached impulse to scale
 
     def select_static(self, keep: NDArray[np.bool_]) -> None:
         statics = [s for s, static in zip(self.shapes, self._static) if static]
@@ -402,26 +467,27 @@ class _World:
 
 
 def _geometry(shape: pymunk.Shape) -> tuple[object, ...]:
-    """What a task may change of a shape between episodes."""
+    """What a task may change of a dynamic shape between episodes, as pymunk's C getters return it."""
+    lib = C[1]
     if isinstance(shape, pymunk.Segment):
-        return (tuple(shape.a), tuple(shape.b), shape.radius)
+        a, b = lib.cpSegmentShapeGetA(shape._shape), lib.cpSegmentShapeGetB(shape._shape)
+        return ((a.x, a.y), (b.x, b.y), shape.radius)
     if isinstance(shape, pymunk.Circle):
-        return (shape.radius, tuple(shape.offset))
-    if isinstance(shape, pymunk.Poly):
-        return (tuple(map(tuple, shape.get_vertices())), shape.radius)
-    raise NotImplementedError(f"PhysicsBatch cannot restore a {type(shape).__name__} at reset")
+        offset = lib.cpCircleShapeGetOffset(shape._shape)
+        return (shape.radius, (offset.x, offset.y))
+    return ()
 
 
 def _restore(shape: pymunk.Shape, geometry: tuple[object, ...]) -> None:
+    # pymunk's unsafe setters call the same C functions a task's change did. A segment's
+    # normal comes out turned by pi (cpSegmentShapeSetEndpoints uses cpvperp where the
+    # constructor uses cpvrperp), as it does after the task sets its endpoints again at
+    # this reset, which balance and wheel do at every reset.
     if isinstance(shape, pymunk.Segment):
         a, b, radius = geometry
         shape.unsafe_set_endpoints(a, b)
         shape.unsafe_set_radius(radius)
-    elif isinstance(shape, pymunk.Circle):
+    else:
         radius, offset = geometry
         shape.unsafe_set_radius(radius)
         shape.unsafe_set_offset(offset)
-    else:
-        vertices, radius = geometry
-        shape.unsafe_set_vertices(list(vertices))
-        shape.unsafe_set_radius(radius)
