@@ -212,8 +212,8 @@ class PhysicsBatch:
     def _dynamic(self, records: NDArray[np.float64]) -> NDArray[np.float64]:
         """The ``[B, K, width]`` view of the dynamic bodies' rows of a record array."""
         B, K, width = self.num_envs, self.n_bodies, records.shape[1]
-        per_env = B * K if self.shared else int(self._counts[0])
-        return records[: B * per_env].reshape(-1, per_env, width)[:, :K].reshape(B, K, width)
+        per_env = K if self.shared else int(self._counts[0])  # a shared space lists its dynamic bodies first
+        return records[: B * per_env].reshape(B, per_env, width)[:, :K]
 
     # ------------------------------------------------------------------ reset
     def reset_env(self, b: int) -> list[pymunk.Body]:
