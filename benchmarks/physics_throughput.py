@@ -21,19 +21,32 @@ for a reset. Each rate is the best of ``--repeats`` measurements, ours and VMAS 
 turn, since a shared machine's load comes and goes.
 
 The project's bars: at B = 8 at least 10x VMAS's CPU rate on every task, and at B = 64 not
-slower than VMAS; at B >= 1024 (issue 17) not slower than VMAS with as many threads as we
-have workers.
+slower than VMAS; at B >= 1024 (issues 17 and 27) not slower than VMAS with as many threads
+as we have workers.
+
+Every run also prints microseconds per env-step against B for each column (the inverse of
+the rates). ``--parts STEPS`` times STEPS more steps of ours (one process) per task and B
+and splits an env-step's time: numpy work on the physics records, the C calls that write
+velocities and step the spaces (and, timed apart on a copy of the world, the stepping
+alone), reading the state back, the position clamp, resets (the task's ``reset_envs``, with
+the physics engine's restore of each space) and the rest (the task's rewards and
+observations, the engine's actions, contexts and infos: Python and numpy). ``--memory``
+measures bytes per env at the largest B, ours and VMAS, each in a fresh process (resident
+memory after building the env and 20 steps, less before, over B).
 
 Usage::
 
     python benchmarks/physics_throughput.py                      # every task, B = 1, 8, 64
     python benchmarks/physics_throughput.py --tasks balance --seconds 5 --markdown
     python benchmarks/physics_throughput.py --batch-sizes 1024 4096 --workers 1 2 --no-pettingzoo
+    python benchmarks/physics_throughput.py --batch-sizes 8 64 256 1024 4096 --steps 100 --repeats 1 \
+        --workers 1 2 --no-pettingzoo --parts 100 --memory --markdown   # issue 27's table
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -71,6 +84,8 @@ class Budget:
     steps: int | None
     seconds: float
     repeats: int = 1
+    #: with ``steps``, stop a measurement after this many seconds even if its steps are not done.
+    cap: float = float("inf")
 
 
 @dataclass
@@ -111,6 +126,8 @@ def loop_rate(step: Callable[[int], object], budget: Budget) -> float:
     if budget.steps is not None:
         for done in range(1, budget.steps + 1):
             step(done)
+            if time.perf_counter() - start > budget.cap:
+                break
     else:
         while time.perf_counter() - start < budget.seconds:
             done += 1
@@ -132,8 +149,6 @@ def ours_rate(task: str, batch: int, budget: Budget, seed: int, workers: int = 1
 
 def cpu_seconds(pid: int) -> float | None:
     """User + system CPU seconds of process ``pid`` so far (Linux ``/proc``; None elsewhere)."""
-    import os
-
     try:
         with open(f"/proc/{pid}/stat") as f:
             fields = f.read().rsplit(")", 1)[1].split()
@@ -207,6 +222,106 @@ def vmas_rate(task: str, batch: int, budget: Budget, seed: int) -> tuple[float, 
     pool = [[torch.randint(0, n, (batch,), generator=gen) for n in sizes] for _ in range(POOL)]
     rate = loop_rate(lambda t: env.step(pool[t % POOL]), budget)
     return batch * rate, len(sizes)
+
+
+# ----------------------------------------------------------------------------- where the time goes
+PARTS = ["records", "C calls", "of which stepping", "read", "clamp", "resets", "rest", "total"]
+
+
+def parts(task: str, batch: int, steps: int, seed: int) -> list[str]:
+    """Microseconds per env-step in each part of ours (one process), over ``steps`` steps."""
+    env = gymnasium.make_vec(gym_id(task), num_envs=batch)
+    env.reset(seed=seed)
+    nvec = env.single_action_space.nvec
+    pool = np.random.default_rng(seed).integers(0, nvec, size=(POOL, batch, len(nvec)))
+    for t in range(WARMUP_STEPS):
+        env.step(pool[t % POOL])
+    the_task = env.unwrapped.task
+    world = the_task.world
+    world.timings = {}
+    spent = {"resets": 0.0}
+    reset_envs = the_task.reset_envs
+
+    def timed_reset(*args: object, **kwargs: object) -> None:
+        start = time.perf_counter()
+        reset_envs(*args, **kwargs)
+        spent["resets"] += time.perf_counter() - start
+
+    the_task.reset_envs = timed_reset
+    start = time.perf_counter()
+    for t in range(steps):
+        env.step(pool[t % POOL])
+    total = time.perf_counter() - start
+    the_task.reset_envs = reset_envs
+    stepping = stepping_alone(world, steps)
+    env.close()
+    per = 1e6 / (steps * batch)
+    got = {**world.timings, "of which stepping": stepping, "resets": spent["resets"], "total": total}
+    got["rest"] = total - sum(world.timings.values()) - spent["resets"]
+    return [task, str(batch)] + [f"{got.get(k, 0.0) * per:.2f}" for k in PARTS]
+
+
+def stepping_alone(world: object, steps: int) -> float:
+    """Seconds that ``steps`` control steps of ``cpSpaceStep`` alone take on ``world``'s spaces (then discarded)."""
+    from cmarl_envs.physics._space_io import C
+
+    if C is None or not hasattr(world, "_ptrs"):
+        return float("nan")
+    step, sub_dt = C[1].cpSpaceStep, world.dt / world.substeps
+    start = time.perf_counter()
+    for _ in range(steps * world.substeps):
+        for ptr in world._ptrs:
+            step(ptr, sub_dt)
+    return time.perf_counter() - start
+
+
+def resident_bytes() -> int:
+    """This process's resident memory (Linux ``/proc``; 0 elsewhere)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except OSError:
+        return 0
+
+
+def memory_probe(which: str, task: str, batch: int, seed: int) -> float:
+    """Bytes per env of ``which`` ("ours" or "vmas"): resident memory after building and 20 steps, less before."""
+    if which == "vmas":
+        import torch
+        import vmas
+
+        torch.set_num_threads(1)
+        scenario, kwargs = VMAS_SCENARIOS[task]
+        before = resident_bytes()
+        env = vmas.make_env(scenario, num_envs=batch, device="cpu", continuous_actions=False, seed=seed, **kwargs)
+        env.reset()
+        sizes = [env.get_agent_action_space(a).n for a in env.agents]
+        for _ in range(20):
+            env.step([torch.randint(0, n, (batch,)) for n in sizes])
+        return (resident_bytes() - before) / batch
+    before = resident_bytes()
+    env = gymnasium.make_vec(gym_id(task), num_envs=batch)
+    env.reset(seed=seed)
+    nvec = env.single_action_space.nvec
+    rng = np.random.default_rng(seed)
+    for _ in range(20):
+        env.step(rng.integers(0, nvec, size=(batch, len(nvec))))
+    return (resident_bytes() - before) / batch
+
+
+def memory_row(task: str, batch: int, seed: int, with_vmas: bool) -> list[str]:
+    """Bytes per env of ours and VMAS, each measured in a fresh Python process."""
+    import subprocess
+
+    out = []
+    for which in ("ours", "vmas") if with_vmas and task in VMAS_SCENARIOS else ("ours",):
+        code = (
+            "import sys; sys.path.insert(0, 'benchmarks'); import physics_throughput as p; "
+            f"print(p.memory_probe({which!r}, {task!r}, {batch}, {seed}))"
+        )
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        out.append(f"{float(done.stdout.strip().splitlines()[-1]):,.0f}")
+    return [task, str(batch), *out, *([""] * (2 - len(out)))]
 
 
 # ----------------------------------------------------------------------------- running
@@ -340,6 +455,24 @@ def rate_rows(rows: list[Row], workers: list[int] = [1], threads: list[int] = [1
     return out
 
 
+def micro_headers(workers: list[int], threads: list[int]) -> list[str]:
+    """The µs-per-env-step table's columns: ours per worker count, VMAS per thread count."""
+    return ["task", "B"] + [f"ours W={w}" for w in workers] + [f"VMAS {t}T" for t in threads]
+
+
+def micro_rows(rows: list[Row], workers: list[int], threads: list[int]) -> list[list[str]]:
+    """Microseconds per env-step (1e6 / rate) of every measured column."""
+
+    def us(rate: float | None) -> str:
+        return "" if not rate else f"{1e6 / rate:.2f}"
+
+    return [
+        [r.task, str(r.batch)] + [us(r.ours_by.get(w)) for w in workers] + [us(r.vmas_by.get(t)) for t in threads]
+        for r in rows
+        if r.status != "pending"
+    ]
+
+
 def version(dist: str) -> str:
     try:
         return metadata.version(dist)
@@ -359,8 +492,6 @@ def cpu_model() -> str:
 
 
 def machine_line(vmas_threads: list[int]) -> str:
-    import os
-
     pkgs = ", ".join(f"{d} {version(d)}" for d in ("numpy", "pymunk", "gymnasium", "pettingzoo", "vmas", "torch"))
     return (
         f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M UTC}; {os.cpu_count()} cores, {cpu_model()}; "
@@ -377,6 +508,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     group.add_argument("--steps", type=int, default=None, help="timed steps per measurement")
     group.add_argument("--seconds", type=float, default=1.0, help="minimum timed duration per measurement (default 1)")
     p.add_argument("--repeats", type=int, default=3, help="measurements per rate; the best is kept (default 3)")
+    p.add_argument(
+        "--cap",
+        type=float,
+        default=float("inf"),
+        help="with --steps, end a measurement after this many seconds (VMAS's passage at B = 4096 takes minutes)",
+    )
     p.add_argument(
         "--workers",
         nargs="+",
@@ -398,6 +535,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="STEPS",
         help="also time STEPS steps of ours per task, B and worker count, with CPU time per process",
     )
+    p.add_argument(
+        "--parts",
+        type=int,
+        default=0,
+        metavar="STEPS",
+        help="also split STEPS steps of ours (one process) per task and B into where the time goes",
+    )
+    p.add_argument("--memory", action="store_true", help="also measure bytes per env at the largest B, ours and VMAS")
     p.add_argument("--no-vmas", action="store_true", help="skip VMAS even when it is installed")
     p.add_argument("--no-pettingzoo", action="store_true", help="skip the PettingZoo ParallelEnv column")
     p.add_argument("--seed", type=int, default=0)
@@ -413,6 +558,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error(f"--repeats {args.repeats}: expected at least 1")
     if args.steps is not None and args.steps < 1:
         p.error(f"--steps {args.steps}: expected at least 1")
+    if args.parts < 0:
+        p.error(f"--parts {args.parts}: expected a number of steps, at least 0")
     if any(w < 1 for w in args.workers):
         p.error(f"--workers {args.workers}: every count must be at least 1")
     if args.vmas_threads is None:
@@ -425,7 +572,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     with_vmas = not args.no_vmas and vmas_available()
-    budget = Budget(args.steps, args.seconds, args.repeats)
+    budget = Budget(args.steps, args.seconds, args.repeats, args.cap)
     rows: list[Row] = []
     for task in args.tasks or cmarl_envs.list_envs("physics"):
         rows += measure(
@@ -440,6 +587,8 @@ def main(argv: list[str] | None = None) -> int:
         )
 
     how = f"{args.steps} steps" if args.steps is not None else f"at least {args.seconds:g} s"
+    if args.steps is not None and args.cap != float("inf"):
+        how += f" (or {args.cap:g} s, whichever comes first)"
     print(f"Machine: {machine_line(args.vmas_threads)}")
     print(
         f"Workload: random Discrete(9) actions, {how} per measurement after {WARMUP_STEPS} warm-up steps, "
@@ -460,6 +609,22 @@ def main(argv: list[str] | None = None) -> int:
         verdicts = [[task, *verdict_big([r for r in rows if r.task == task])] for task in tasks]
         print(f"Bar: B>={BIG_BATCH} at least {BAR_BIG:g}x VMAS with as many torch threads as our workers")
         print(table(["task", "bar", "ratios"], verdicts, args.markdown))
+    print()
+    print("Microseconds per env-step (1e6 / the rates above)")
+    micro = micro_rows(rows, args.workers, args.vmas_threads)
+    print(table(micro_headers(args.workers, args.vmas_threads), micro, args.markdown))
+    if args.parts:
+        lines = [parts(task, b, args.parts, args.seed) for task in tasks for b in args.batch_sizes]
+        print()
+        where = f"{args.parts} steps after {WARMUP_STEPS} warm-up"
+        print(f"Where an env-step's time goes in ours, one process ({where}), µs")
+        print(table(["task", "B", *PARTS], lines, args.markdown))
+    if args.memory:
+        big = max(args.batch_sizes)
+        lines = [memory_row(task, big, args.seed, with_vmas) for task in tasks]
+        print()
+        print(f"Bytes per env at B = {big} (resident memory after building and 20 steps, less before, over B)")
+        print(table(["task", "B", "ours", "VMAS"], lines, args.markdown))
     if args.breakdown:
         lines = [
             breakdown(task, b, w, args.breakdown, args.seed)
