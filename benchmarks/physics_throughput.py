@@ -27,8 +27,9 @@ as we have workers.
 Every run also prints microseconds per env-step against B for each column (the inverse of
 the rates). ``--parts STEPS`` times STEPS more steps of ours (one process) per task and B
 and splits an env-step's time: numpy work on the physics records, the C calls that write
-velocities and step the spaces (and, timed apart on a copy of the world, the stepping
-alone), reading the state back, the position clamp, resets (the task's ``reset_envs``, with
+velocities and step the spaces (and, timed apart afterwards, the writes alone; the rest
+of those calls is Chipmunk's stepping), reading the state back, the position clamp,
+resets (the task's ``reset_envs``, with
 the physics engine's restore of each space) and the rest (the task's rewards and
 observations, the engine's actions, contexts and infos: Python and numpy). ``--memory``
 measures bytes per env at the largest B, ours and VMAS, each in a fresh process (resident
@@ -225,7 +226,7 @@ def vmas_rate(task: str, batch: int, budget: Budget, seed: int) -> tuple[float, 
 
 
 # ----------------------------------------------------------------------------- where the time goes
-PARTS = ["records", "C calls", "of which stepping", "read", "clamp", "resets", "rest", "total"]
+PARTS = ["records", "C calls", "of which writes", "read", "clamp", "resets", "rest", "total"]
 
 
 def parts(task: str, batch: int, steps: int, seed: int) -> list[str]:
@@ -253,25 +254,34 @@ def parts(task: str, batch: int, steps: int, seed: int) -> list[str]:
         env.step(pool[t % POOL])
     total = time.perf_counter() - start
     the_task.reset_envs = reset_envs
-    stepping = stepping_alone(world, steps)
+    writes = writes_alone(world, steps)
     env.close()
     per = 1e6 / (steps * batch)
-    got = {**world.timings, "of which stepping": stepping, "resets": spent["resets"], "total": total}
+    got = {**world.timings, "of which writes": writes, "resets": spent["resets"], "total": total}
     got["rest"] = total - sum(world.timings.values()) - spent["resets"]
     return [task, str(batch)] + [f"{got.get(k, 0.0) * per:.2f}" for k in PARTS]
 
 
-def stepping_alone(world: object, steps: int) -> float:
-    """Seconds that ``steps`` control steps of ``cpSpaceStep`` alone take on ``world``'s spaces (then discarded)."""
+def writes_alone(world: object, steps: int) -> float:
+    """Seconds that the velocity and force writes of ``steps`` control steps take on ``world``'s spaces.
+
+    Timed after the run, on the records of its last step (the world is discarded): the writes
+    alone, without the steps between them, so "C calls" less this is the stepping.
+    """
     from cmarl_envs.physics._space_io import C
 
     if C is None or not hasattr(world, "_ptrs"):
         return float("nan")
-    step, sub_dt = C[1].cpSpaceStep, world.dt / world.substeps
+    each, setter = C[1].cpSpaceEachBody, world._setter
     start = time.perf_counter()
-    for _ in range(steps * world.substeps):
+    for _ in range(steps):
+        world._vel_io.rewind()
         for ptr in world._ptrs:
-            step(ptr, sub_dt)
+            each(ptr, setter, world._vel_io.data)
+        for _ in range(world.substeps - 1):
+            world._force_io.rewind()
+            for ptr in world._ptrs:
+                each(ptr, setter, world._force_io.data)
     return time.perf_counter() - start
 
 
@@ -377,23 +387,34 @@ def measure(
 
 
 def verdict_big(rows: list[Row]) -> tuple[str, str]:
-    """PASS / FAIL / n/a of one task against the B >= 1024 bar (ours with W workers against VMAS
-    with W threads, at the largest such W), and the ratios that decided it."""
+    """PASS / FAIL / n/a of one task against the B >= 1024 bars (issue 27), and the ratios that decided it.
+
+    Two bars: one process against VMAS with one torch thread, and our best (any number of
+    workers) against VMAS with two threads (or the most threads measured).
+    """
     big = [r for r in rows if r.batch >= BIG_BATCH and r.status != "pending"]
-    common = [max(set(r.ours_by) & set(r.vmas_by), default=None) for r in big]
-    if not big or None in common:
-        return "n/a", f"needs ours and VMAS at B >= {BIG_BATCH} with a common worker/thread count"
-    ratios = [(r.batch, c, r.ratio_at(c)) for r, c in zip(big, common)]
-    ok = all(x is not None and x >= BAR_BIG for _, _, x in ratios)
-    why = ", ".join(f"B={b} W={c}: {x:.2f}x" for b, c, x in ratios) + f" (need {BAR_BIG:g}x)"
+    if not big or any(1 not in r.ours_by or 1 not in r.vmas_by for r in big):
+        return "n/a", f"needs ours with 1 worker and VMAS with 1 thread at B >= {BIG_BATCH}"
+    ratios = []
+    for r in big:
+        ratios.append((r.batch, "1 vs 1T", r.ours_by[1] / r.vmas_by[1]))
+        most = max(r.vmas_by)
+        if most > 1:
+            ratios.append((r.batch, f"best vs {most}T", max(r.ours_by.values()) / r.vmas_by[most]))
+    ok = all(x >= BAR_BIG for _, _, x in ratios)
+    why = ", ".join(f"B={b} {how}: {x:.2f}x" for b, how, x in ratios) + f" (need {BAR_BIG:g}x)"
     return ("PASS" if ok else "FAIL"), why
 
 
 def verdict(rows: list[Row]) -> tuple[str, str]:
-    """PASS / FAIL / n/a of one task against the bar, and the ratios that decided it."""
+    """PASS / FAIL / n/a of one task against the B = 8 and 64 bars (our best over VMAS's best), and the ratios."""
     if rows[0].status == "pending":
         return "pending", "module not written yet"
-    by_batch = {r.batch: r.ratio for r in rows}
+
+    def best(r: Row) -> float | None:
+        return max(r.ours_by.values()) / max(r.vmas_by.values()) if r.ours_by and r.vmas_by else None
+
+    by_batch = {r.batch: best(r) for r in rows}
     at_8, at_64 = by_batch.get(8), by_batch.get(64)
     if at_8 is None or at_64 is None:
         return "n/a", "needs VMAS rates at B = 8 and B = 64"
@@ -603,11 +624,11 @@ def main(argv: list[str] | None = None) -> int:
     tasks = list(dict.fromkeys(r.task for r in rows))
     if any(b < BIG_BATCH for b in args.batch_sizes):
         verdicts = [[task, *verdict([r for r in rows if r.task == task])] for task in tasks]
-        print(f"Bar: B=8 at least {BAR_AT_8:g}x VMAS, B=64 at least {BAR_AT_64:g}x VMAS")
+        print(f"Bar: B=8 at least {BAR_AT_8:g}x VMAS, B=64 at least {BAR_AT_64:g}x VMAS (our best over VMAS's best)")
         print(table(["task", "bar", "ratios"], verdicts, args.markdown))
     if any(b >= BIG_BATCH for b in args.batch_sizes):
         verdicts = [[task, *verdict_big([r for r in rows if r.task == task])] for task in tasks]
-        print(f"Bar: B>={BIG_BATCH} at least {BAR_BIG:g}x VMAS with as many torch threads as our workers")
+        print(f"Bar: B>={BIG_BATCH} at least {BAR_BIG:g}x VMAS, one process against 1 thread and our best against 2")
         print(table(["task", "bar", "ratios"], verdicts, args.markdown))
     print()
     print("Microseconds per env-step (1e6 / the rates above)")
