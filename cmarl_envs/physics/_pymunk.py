@@ -143,14 +143,10 @@ class PhysicsBatch:
         #: seconds spent in each part of ``step`` (records computed, C calls, read, clamp) when a
         #: dict (benchmarks/physics_throughput.py sets it); ``None``: not timed.
         self.timings: dict[str, float] | None = None
-        self._bind_records()
         #: (angle, x, y, vx, vy, angular velocity) of every dynamic body ``[B, K, 6]``; the
-        #: named arrays are views of it.
+        #: named arrays (angle, pos, vel, angvel) are views of it.
         self._state = np.zeros((num_envs, K, 6))
-        self.angle = self._state[..., 0]  # [B, K]
-        self.pos = self._state[..., 1:3]  # [B, K, 2]
-        self.vel = self._state[..., 3:5]  # [B, K, 2]
-        self.angvel = self._state[..., 5]  # [B, K]
+        self._bind_records()
         #: force ``[B, K, 2]`` and torque ``[B, K]`` held over the next control step.
         self.force = np.zeros((num_envs, K, 2))
         self.torque = np.zeros((num_envs, K))
@@ -193,6 +189,11 @@ class PhysicsBatch:
         self._vel_rec = np.zeros((start, 3))
         self._force_rec = np.zeros((start, 3))
         self._pose_rec = np.concatenate(poses)  # static bodies keep their build pose
+        self._n_records = start
+        self._bind_io()
+
+    def _bind_io(self) -> None:
+        """The C-side handles on the spaces and the record arrays (rebuilt after unpickling)."""
         ffi, lib = C
         self._ptrs = [space._space for space in self.spaces]
         self._setter = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
@@ -200,14 +201,44 @@ class PhysicsBatch:
         self._vel_io = _Records(self._vel_rec, VEL)
         self._force_io = _Records(self._force_rec, FORCE)
         self._pose_io = _Records(self._pose_rec, POSE)
-        self._get_io = _Records(np.zeros((start, 6)), STATE, slack=2)
-        self._n_records = start
+        self._get_io = _Records(np.zeros((self._n_records, 6)), STATE, slack=2)
         # [B, K, width] views of the dynamic records: every space holds the same records
         # (one env each, or all envs' bodies first), so a reshape finds them without a gather.
         self._vel_dyn = self._dynamic(self._vel_rec)
         self._force_dyn = self._dynamic(self._force_rec)
         self._pose_dyn = self._dynamic(self._pose_rec)
         self._get_dyn = self._dynamic(self._get_io.records)
+        self.angle = self._state[..., 0]  # [B, K]
+        self.pos = self._state[..., 1:3]  # [B, K, 2]
+        self.vel = self._state[..., 3:5]  # [B, K, 2]
+        self.angvel = self._state[..., 5]  # [B, K]
+
+    #: what __getstate__ leaves out: cffi handles (they do not pickle) and views (rebound).
+    _UNPICKLED = (
+        "_ptrs",
+        "_setter",
+        "_getter",
+        "_vel_io",
+        "_force_io",
+        "_pose_io",
+        "_get_io",
+        "_vel_dyn",
+        "_force_dyn",
+        "_pose_dyn",
+        "_get_dyn",
+        "angle",
+        "pos",
+        "vel",
+        "angvel",
+    )
+
+    def __getstate__(self) -> dict[str, object]:
+        # pymunk pickles its spaces; the C handles on them are rebound by __setstate__.
+        return {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._bind_io()
 
     def _dynamic(self, records: NDArray[np.float64]) -> NDArray[np.float64]:
         """The ``[B, K, width]`` view of the dynamic bodies' rows of a record array."""
@@ -401,13 +432,25 @@ class _World:
         polys = [s for s, static in zip(self.shapes, self._static) if isinstance(s, pymunk.Poly) and not static]
         if polys or len(self._segments) + len(self._circles) + self._static.count(True) != len(self.shapes):
             raise NotImplementedError("PhysicsBatch restores circles and segments on dynamic bodies only")
-        self._body_ptrs = [body._body for body in bodies]
         self._poses = [(tuple(body.position), body.angle) for body in bodies]
         if any(body.velocity != (0, 0) or body.angular_velocity != 0 for body in bodies):
             raise ValueError("build() must leave its bodies at rest")
         self.constraints = list(space.constraints)
         if any(type(c) is not pymunk.PivotJoint for c in self.constraints):
             raise NotImplementedError("PhysicsBatch's reset renews PivotJoints only")
+        self._bind()
+
+    def __getstate__(self) -> dict[str, object]:
+        return {k: v for k, v in self.__dict__.items() if k not in ("_ptr", "_body_ptrs", "_joints")}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._bind()
+
+    def _bind(self) -> None:
+        """The C-side handles on the space, bodies and joints (rebuilt after unpickling)."""
+        self._ptr = self.space._space
+        self._body_ptrs = [body._body for body in self.bodies]
         self._joints = [
             (
                 c.a._body,

@@ -140,3 +140,27 @@ def test_builders_the_engine_cannot_reset_are_refused():
 
     with pytest.raises(RuntimeError, match="returned 2 bodies"):
         PhysicsBatch(2, uneven)
+
+
+@pytest.mark.parametrize("task", PHYSICS_TASKS)
+def test_a_pickled_env_runs_the_same_episodes(task):
+    # SB3's and SuperSuit's subprocess vector envs pickle the env; the engine's C handles are
+    # rebound on unpickling, and the next reset restores the space as built.
+    import pickle
+
+    env = cmarl_envs.make(task, max_cycles=20)
+    rng = np.random.default_rng(0)
+    env.reset(seed=1)
+    for _ in range(7):
+        env.step({a: int(rng.integers(9)) for a in env.agents})
+    copy = pickle.loads(pickle.dumps(env))
+    traces = []
+    for e in (env, copy):
+        obs, _ = e.reset(seed=5)
+        trace, actions = [obs], np.random.default_rng(2).integers(0, 9, size=(30, 5))
+        for a in actions:
+            if not e.agents:
+                obs, _ = e.reset()
+            trace.append(e.step({n: int(a[i]) for i, n in enumerate(e.agents)})[0])
+        traces.append(trace)
+    assert first_difference(*traces) is None
