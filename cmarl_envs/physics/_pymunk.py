@@ -34,8 +34,9 @@ bounding-box tree per env (``docs/benchmarks.md``).
 **Steps.** Velocities, forces and poses of all envs are computed as ``[B, K]`` arrays and
 packed into one record buffer; one loop then calls pymunk's C batch iterators and
 ``cpSpaceStep`` directly, space after space, all writing or reading one shared buffer
-(pymunk's iterators keep a cursor), so a step costs two C calls per space and substep and
-no Python work per body or per env.
+(pymunk's iterators keep a cursor): per space a write and a ``cpSpaceStep`` per substep and
+one read, and no Python work per body. The loop over the spaces is the one Python loop
+over envs in a step; its own cost is about 0.02 µs per env (docs/benchmarks.md).
 
 **Resets reuse the space.** A fresh space per episode is what makes an episode a pure
 function of its context (pymunk warm-starts contacts from impulses cached in the space,
@@ -45,10 +46,16 @@ the space back into the state its first build left it in: every shape is removed
 pairs), the bodies go back to their build pose at rest, with their bias velocities
 (pymunk's overlap correction, carried to the next position update) cleared, shape
 geometry back to what was built, every shape is added again in build order with its old
-hash id (the tree is rebuilt by the same inserts as at build), joints are replaced by new
-ones (a joint keeps its accumulated impulse), and the space's last time step is cleared.
-The task then sets masses, lengths and poses as it would on a fresh build, and the
-episode is the reference engine's bit for bit (``tests/cmarl_envs/physics/``).
+hash id (the tree is rebuilt by the same inserts as at build), joints are initialised
+again in place (a joint keeps its accumulated impulse), and the space's last time step is
+cleared. The task then sets masses, lengths and poses as it would on a fresh build, and
+the episode is the reference engine's bit for bit (``tests/cmarl_envs/physics/``).
+
+What a builder and a task may do, for that to hold: dynamic shapes are circles and
+segments, joints are pivot joints, static geometry is never changed (only removed, by
+``select_static``), and a segment whose endpoints a task changes is set again at every
+reset (balance and wheel do): restoring it turns its normal by pi, as the task's own
+change does (Chipmunk's constructor and ``cpSegmentShapeSetEndpoints`` differ there).
 """
 
 from __future__ import annotations
@@ -266,6 +273,8 @@ class PhysicsBatch:
 
     def place(self, b: int, k: int, position: tuple[float, float], angle: float = 0.0) -> None:
         """Put body ``k`` of env ``b`` at rest at ``position`` and ``angle`` (written to pymunk by ``sync``)."""
+        if not self._fresh[b]:
+            raise RuntimeError(f"place({b}, {k}, ...) outside a reset: call reset_env({b}) first, sync after")
         self._placed[b, k] = (angle, position[0], position[1])
 
     def sync(self, env_ids: NDArray[np.int64] | list[int]) -> None:

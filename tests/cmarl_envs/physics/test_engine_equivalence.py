@@ -94,8 +94,8 @@ def test_envs_never_interact_however_far_a_body_flies():
         states = []
         for t in range(60):
             if throw and t == 5:
-                task.world.place(1, 0, (0.0, 0.0))
-                task.world.bodies[1][0].velocity = (400.0, 3.0)
+                agent = task.world.bodies[1][0]
+                agent.position, agent.velocity = (0.0, 0.0), (400.0, 3.0)
                 task.world._read_all()  # the arrays the next step starts from
             task.step(np.full((3, task.n_agents), 8))
             states.append(task.world._state.copy())
