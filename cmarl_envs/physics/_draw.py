@@ -53,6 +53,8 @@ def draw_world(
     :param hidden: shapes not to draw (e.g. passage's gaps).
     :param notes: lines written in the top-left corner (a goal that is not a place).
     """
+    if hasattr(world, "flush"):
+        world.flush()  # the engine writes its last clamp to pymunk's bodies lazily
     canvas = Canvas(extent)
     for pos, r in goals:
         canvas.circle(pos, r, fill=GOAL)

@@ -197,6 +197,8 @@ class PhysicsBatch:
         self._force_rec = np.zeros((start, 3))
         self._pose_rec = np.concatenate(poses)  # static bodies keep their build pose
         self._n_records = start
+        self._starts = (3 * self._offsets).tolist()  # each space's first float in a 3-wide record buffer
+        self._pending: list[int] = []  # spaces whose clamped poses step writes first
         self._bind_io()
 
     def _bind_io(self) -> None:
@@ -241,6 +243,7 @@ class PhysicsBatch:
 
     def __getstate__(self) -> dict[str, object]:
         # pymunk pickles its spaces; the C handles on them are rebound by __setstate__.
+        self.flush()
         return {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
 
     def __setstate__(self, state: dict[str, object]) -> None:
@@ -290,13 +293,19 @@ class PhysicsBatch:
         self._pose_dyn[env_ids] = self._placed[env_ids]
         self._vel_dyn[env_ids] = 0.0
         self._force_dyn[env_ids] = 0.0
-        each, setter = C[1].cpSpaceEachBody, self._setter
-        for i in np.unique(self._space_of[env_ids]).tolist():
-            start = 3 * int(self._offsets[i])
+        each, setter, getter = C[1].cpSpaceEachBody, self._setter, self._getter
+        spaces = np.unique(self._space_of[env_ids]).tolist()
+        for i in spaces:  # the whole space's poses: a clamp pending there is written too
             for io in (self._pose_io, self._vel_io, self._force_io):
-                io.rewind().num = start
+                io.rewind().num = self._starts[i]
                 each(self._ptrs[i], setter, io.data)
-        self._read_all()  # reads every env, the others unchanged: cheaper than one call per env
+        synced = set(spaces)
+        self._pending = [i for i in self._pending if i not in synced]
+        for i in spaces:
+            self._get_io.rewind().num = 2 * self._starts[i]  # 6-wide records
+            each(self._ptrs[i], getter, self._get_io.data)
+        self._get_io.check()
+        self._state[env_ids] = self._get_dyn[env_ids]
         for b in env_ids:
             bodies = self.bodies[b]
             self.mass[b] = [body.mass for body in bodies]
@@ -317,29 +326,42 @@ class PhysicsBatch:
         self._vel_dyn[..., :2] = self.vel * keep[..., None] + accel * sub_dt
         self._vel_dyn[..., 2] = self.angvel * keep + self.torque * self.inv_moment * sub_dt
         lib = C[1]
-        each, space_step, setter = lib.cpSpaceEachBody, lib.cpSpaceStep, self._setter
+        each, space_step, setter, getter = lib.cpSpaceEachBody, lib.cpSpaceStep, self._setter, self._getter
         vel, vel_data = self._vel_io.rewind(), self._vel_io.data
-        t1 = clock() if clock else 0.0
-        if S == 1:
-            for ptr in self._ptrs:
-                each(ptr, setter, vel_data)
-                space_step(ptr, sub_dt)
-        else:
+        self._get_io.rewind()
+        get_data = self._get_io.data
+        if S > 1:
             # pymunk adds f/m sub_dt to v at the end of a substep, after moving the bodies:
             # that is the velocity of the next substep, so substeps 1.. need only the force.
             self._force_dyn[..., :2] = self.force + self.mass[..., None] * self._gravity_vec
             self._force_dyn[..., 2] = self.torque
-            force, force_data = self._force_io.rewind(), self._force_io.data
-            for ptr, start in zip(self._ptrs, (3 * self._offsets).tolist()):
+        force, force_data = self._force_io.rewind(), self._force_io.data
+        pose, pose_data = self._pose_io.rewind(), self._pose_io.data
+        pending, self._pending = self._pending, []
+        t1 = clock() if clock else 0.0
+        # One pass per space, so that its data is still in cache for the next call: the last
+        # step's clamp (deferred to here), the velocity, the substeps, the read.
+        for i in pending:
+            pose.num = self._starts[i]
+            each(self._ptrs[i], setter, pose_data)
+        if S == 1:
+            for ptr in self._ptrs:
+                each(ptr, setter, vel_data)
+                space_step(ptr, sub_dt)
+                each(ptr, getter, get_data)
+        else:
+            for ptr, start in zip(self._ptrs, self._starts):
                 each(ptr, setter, vel_data)
                 for _ in range(S - 1):  # pymunk zeroes forces after every step
                     force.num = start
                     each(ptr, setter, force_data)
                     space_step(ptr, sub_dt)
                 space_step(ptr, sub_dt)
-        del vel
+                each(ptr, getter, get_data)
+        del vel, force, pose
         t2 = clock() if clock else 0.0
-        self._read_all()
+        self._get_io.check()
+        self._state[:] = self._get_dyn
         t3 = clock() if clock else 0.0
         if self._clamped:
             self._clamp()
@@ -347,6 +369,14 @@ class PhysicsBatch:
             parts = {"records": t1 - t0, "C calls": t2 - t1, "read": t3 - t2, "clamp": clock() - t3}
             for key, seconds in parts.items():
                 self.timings[key] = self.timings.get(key, 0.0) + seconds
+
+    def flush(self) -> None:
+        """Write the last clamp to pymunk now (``step`` does it on its way); for reading pymunk's bodies."""
+        each, setter, pose = C[1].cpSpaceEachBody, self._setter, self._pose_io
+        for i in self._pending:
+            pose.rewind().num = self._starts[i]
+            each(self._ptrs[i], setter, pose.data)
+        self._pending = []
 
     def _read_all(self) -> None:
         """Read every body of every space into the state arrays: one C call per space."""
@@ -365,10 +395,8 @@ class PhysicsBatch:
         self.pos[:] = clipped
         self._pose_dyn[..., 0] = self.angle
         self._pose_dyn[..., 1:] = clipped
-        each, setter, pose = C[1].cpSpaceEachBody, self._setter, self._pose_io
-        for i in np.unique(self._space_of[moved.any(axis=1)]).tolist():
-            pose.rewind().num = 3 * int(self._offsets[i])
-            each(self._ptrs[i], setter, pose.data)  # shapes are re-indexed by pymunk at the next step
+        # Written at the start of the next step, with the space's data in cache (or by flush).
+        self._pending = np.unique(self._space_of[moved.any(axis=1)]).tolist()
 
     # ---------------------------------------------------------------- drawing
     def env_shapes(self, b: int) -> list[pymunk.Shape]:
