@@ -53,6 +53,7 @@ nav:
   - Using the envs in other frameworks:
       - PettingZoo and Gymnasium: consumers/pettingzoo_gymnasium.md
       - TorchRL and BenchMARL: consumers/torchrl.md
+      - BenchMARL task family: consumers/benchmarl.md
       - SB3 with SuperSuit: consumers/sb3_supersuit.md
       - RLlib: consumers/rllib.md
   - Algorithm: algorithm.md

@@ -20,7 +20,8 @@ over our ``ShardedVectorEnv`` (what :func:`cmarl_envs.torchrl.make_torchrl_env` 
 TorchRL's ``ParallelEnv`` of two one-episode native envs (under ``ActionMask``).
 
 Each rate is the best of ``--repeats``. Results go to ``benchmarks/results/torchrl_throughput.json``
-with the load average before and after; ``--markdown`` prints the table of ``docs/benchmarks.md``.
+with the load average before and after each session (``--append`` adds a session's rows to the
+file, so the measurement can be taken in parts); ``--markdown`` prints the table of ``docs/benchmarks.md``.
 
     python benchmarks/torchrl_throughput.py                        # B = 64, 1024, 4096, five tasks
     python benchmarks/torchrl_throughput.py --tasks balance --batch-sizes 64 --steps 10 --repeats 1   # a smoke run
@@ -97,12 +98,12 @@ def step_times(task: str, batch: int, steps: int, repeats: int) -> dict[str, flo
         for t in range(steps):
             vec.step(arrays[t % 8])
 
-    # interleaved, so that the load of the moment weighs on both alike
+    # interleaved, so that the load of the moment weighs on both alike; seconds per step, the best repeat
     t_native, t_vector = float("inf"), float("inf")
     native()
     for _ in range(repeats):
-        t_native = min(t_native, steps / best_rate(steps, native, 1))
-        t_vector = min(t_vector, steps / best_rate(steps, vector, 1))
+        t_native = min(t_native, 1.0 / best_rate(steps, native, 1))
+        t_vector = min(t_vector, 1.0 / best_rate(steps, vector, 1))
     env.close()
     return {"native_step_s": t_native, "vector_step_s": t_vector, "overhead": 1.0 - t_vector / t_native}
 
@@ -121,9 +122,11 @@ def serial_env(task: str, batch: int) -> TransformedEnv:
     return TransformedEnv(base, ActionMask(("agent", "action"), ("agent", "action_mask")))
 
 
-def measure_task(task: str, batches: list[int], args: argparse.Namespace) -> list[dict[str, Any]]:
-    rows = []
+def measure_task(task: str, batches: list[int], args: argparse.Namespace, record: dict[str, Any]) -> None:
+    """Measure ``task`` at each B, adding each row to ``record`` (and the results file) as it comes."""
     for batch in batches:
+        if f"{task}:{batch}" in args.skip:
+            continue
         row: dict[str, Any] = {"task": task, "batch": batch}
         env = NativeTorchRLEnv(task, batch, seed=0)
         row["native_fps"] = rollout_rate(env, batch, args.steps, args.repeats)
@@ -138,8 +141,8 @@ def measure_task(task: str, batches: list[int], args: argparse.Namespace) -> lis
             row["serial_pettingzoo_fps"] = rollout_rate(senv, batch, args.steps, args.repeats)
             senv.close()
         print(json.dumps(row), flush=True)
-        rows.append(row)
-    return rows
+        record["rows"] = [r for r in record["rows"] if (r["task"], r["batch"]) != (task, batch)] + [row]
+        save(record, args.out)
 
 
 def measure_traffic(steps: int, repeats: int) -> dict[str, Any]:
@@ -154,6 +157,14 @@ def measure_traffic(steps: int, repeats: int) -> dict[str, Any]:
     parallel_fps = rollout_rate(parallel, batch, steps, repeats)
     parallel.close()
     return {"task": name, "batch": batch, "sharded_vector_fps": sharded_fps, "parallel_env_fps": parallel_fps}
+
+
+def save(record: dict[str, Any], out: Path) -> None:
+    """Write ``record`` whole (a kill leaves the previous file)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(record, indent=1) + "\n")
+    tmp.replace(out)
 
 
 def markdown(record: dict[str, Any]) -> str:
@@ -185,27 +196,35 @@ def main() -> None:
     parser.add_argument("--no-vmas", action="store_true")
     parser.add_argument("--traffic", action="store_true", help="also ParallelEnv against ShardedVectorEnv")
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--append", action="store_true", help="add to --out's rows (same task and B replaced)")
+    parser.add_argument("--skip", nargs="*", default=[], help="task:B pairs to leave out")
     parser.add_argument("--markdown", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(1)  # VMAS on one thread, as our engine steps on one core
-    load_before = os.getloadavg()
-    rows = [row for task in args.tasks for row in measure_task(task, args.batch_sizes, args)]
-    record: dict[str, Any] = {
+    record: dict[str, Any] = {"rows": []}
+    if args.append and args.out.exists():  # measured in parts (pauses of the machine's other work)
+        record = json.loads(args.out.read_text())
+    session = {
         "when": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores",
-        "load_before": load_before,
-        "versions": {p: metadata.version(p) for p in ("torch", "torchrl", "tensordict", "vmas", "pymunk")},
-        "steps": args.steps,
-        "repeats": args.repeats,
-        "rows": rows,
+        "load_before": os.getloadavg(),
+        "tasks": args.tasks,
+        "batch_sizes": args.batch_sizes,
     }
+    record.update(
+        machine=f"{platform.machine()}, {os.cpu_count()} cores",
+        versions={p: metadata.version(p) for p in ("torch", "torchrl", "tensordict", "vmas", "pymunk")},
+        steps=args.steps,
+        repeats=args.repeats,
+    )
+    record.setdefault("sessions", []).append(session)
+    for task in args.tasks:
+        measure_task(task, args.batch_sizes, args, record)
     if args.traffic:
         record["traffic"] = measure_traffic(args.steps, args.repeats)
         print(json.dumps(record["traffic"]), flush=True)
-    record["load_after"] = os.getloadavg()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(record, indent=1) + "\n")
-    print(f"wrote {args.out}; load {load_before} -> {record['load_after']}")
+    session["load_after"] = os.getloadavg()
+    save(record, args.out)
+    print(f"wrote {args.out}; load {session['load_before']} -> {session['load_after']}")
     if args.markdown:
         print(markdown(record))
 

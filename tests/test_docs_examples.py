@@ -20,6 +20,7 @@ PAGES = [DOCS / "contexts.md", DOCS / "baselines" / "adding.md", *sorted((DOCS /
 REQUIRES = {  # page -> modules its blocks import
     "rllib.md": ("ray.rllib",),
     "torchrl.md": ("torchrl",),
+    "benchmarl.md": ("torchrl", "hydra", "cmarl_envs.benchmarl"),  # it readies benchmarl for torchrl 0.15
     "sb3_supersuit.md": ("supersuit", "stable_baselines3"),
 }
 BLOCKS = [
