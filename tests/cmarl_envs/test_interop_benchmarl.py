@@ -9,7 +9,10 @@ import pytest
 _start_method = multiprocessing.get_start_method(allow_none=True)
 pytest.importorskip("torchrl")
 pytest.importorskip("hydra")
-cmarl_benchmarl = pytest.importorskip("cmarl_envs.benchmarl", exc_type=ImportError)
+try:  # BenchMARL absent (it comes --no-deps beside the `benchmarl` extra), or one that does not import here
+    import cmarl_envs.benchmarl  # noqa: F401
+except ImportError as e:
+    pytest.skip(f"cmarl_envs.benchmarl does not import ({e})", allow_module_level=True)
 # importing torchrl sets the process-wide start method to "spawn"; the rest of the suite expects the default
 multiprocessing.set_start_method(_start_method, force=True)
 
