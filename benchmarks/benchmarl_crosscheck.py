@@ -8,9 +8,10 @@ Groups of runs (a run is a cell and a seed, ``<cell>__s<seed>``):
   same knob (:data:`MATCHED_QMIX`; left apart: BenchMARL's agent is an MLP [256, 256] where
   ours is a GRU of 64, and its target is TD(0) where ours is TD(lambda=0.6)).
 - ``fidelity``: BenchMARL's MAPPO (its defaults) on our ``cmarl/balance`` and on VMAS's
-  ``vmas/balance`` (BenchMARL's own config), 1M frames. Both episodes are 100 steps, at which
-  no policy can reach balance's goal in either engine (lifting at full force reaches the lowest
-  goal after 136 steps): compare returns; success says nothing here.
+  ``vmas/balance`` (BenchMARL's own config), 1M frames. Both episodes are 100 steps, too few
+  to reach balance's goal in most contexts (lifting at full force reaches the default context's
+  lowest goal after 136 steps; 7 of 81 "train" contexts within 100, ``benchmarks/balance_reach.py``):
+  compare returns; success says little here.
 - ``skirmish``: BenchMARL's MAPPO on our ``protoss/terran/zerg_5_vs_5``, 1M frames, greedy win
   rate beside SMACv2's MAPPO at 1M (:data:`SMACV2_MAPPO`).
 
@@ -49,6 +50,9 @@ sys.path.insert(0, str(ROOT))
 
 import cmarl_envs.benchmarl  # noqa: E402, F401, I001  (before benchmarl: TorchRL's names for BenchMARL 1.5.2)
 from benchmarl.experiment.callback import Callback  # noqa: E402
+from study import run_name, selected  # noqa: E402  (benchmarks/, this script's folder)
+
+from cmarl_envs.core.cache import write_text_atomic  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "benchmarl"
 CHECKPOINTS = Path(os.environ.get("CMARL_BENCHMARL_CACHE", Path.home() / ".cache" / "cmarl" / "benchmarl"))
@@ -109,10 +113,6 @@ CELLS: dict[str, Cell] = {
         for race in ("protoss", "terran", "zerg")
     },
 }  # fmt: skip
-
-
-def run_name(cell: str, seed: int) -> str:
-    return f"{cell}__s{seed}"
 
 
 def lower_priority() -> None:
@@ -282,20 +282,8 @@ def run_one(cell_name: str, seed: int, args: argparse.Namespace) -> None:
         return
     record = run_benchmarl(cell_name, seed, args)
     out = args.results / f"{run_name(cell_name, seed)}.json"
-    tmp = out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(record, indent=1, default=str) + "\n")
-    tmp.replace(out)  # whole or absent
+    write_text_atomic(out, json.dumps(record, indent=1, default=str) + "\n")  # whole or absent
     print(f"wrote {out}", flush=True)
-
-
-def selected(args: argparse.Namespace) -> list[str]:
-    names = list(args.cells or [])
-    for group in args.group or []:
-        names += [n for n, c in CELLS.items() if c.group == group and n not in names]
-    unknown = [n for n in names if n not in CELLS]
-    if unknown:
-        raise SystemExit(f"unknown cells {unknown}; known: {sorted(CELLS)}")
-    return names
 
 
 def status(args: argparse.Namespace) -> None:
@@ -342,9 +330,8 @@ def main() -> None:
         torch.set_num_threads(1)
         run_one(args.cell, args.seed, args)
         return
-    jobs = [
-        (n, s) for s in args.seeds for n in selected(args) if not (args.results / f"{run_name(n, s)}.json").exists()
-    ]
+    names = selected(args, CELLS)
+    jobs = [(n, s) for s in args.seeds for n in names if not (args.results / f"{run_name(n, s)}.json").exists()]
     print(f"{len(jobs)} runs to do, one at a time, commit {commit()}", flush=True)
     failed = []
     for cell_name, seed in jobs:  # a fresh process per run: a crash or a kill loses that run's last minutes only

@@ -50,6 +50,7 @@ import os
 import signal
 import subprocess
 import sys
+from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -216,13 +217,15 @@ def snapshot_and_reexec(argv: list[str]) -> None:
     os.execve(sys.executable, [sys.executable, str(dest / "benchmarks" / "study.py"), *args], env)
 
 
-def selected(args: argparse.Namespace) -> list[str]:
+def selected(args: argparse.Namespace, cells: Mapping[str, Any] | None = None) -> list[str]:
+    """The cells ``--cells`` names, then those of each ``--group``, among ``cells`` (the study's by default)."""
+    cells = CELLS if cells is None else cells
     names = list(args.cells or [])
     for group in args.group or []:
-        names += [n for n, c in CELLS.items() if c.group == group and n not in names]
-    unknown = [n for n in names if n not in CELLS]
+        names += [n for n, c in cells.items() if c.group == group and n not in names]
+    unknown = [n for n in names if n not in cells]
     if unknown:
-        raise SystemExit(f"unknown cells {unknown}; known: {sorted(CELLS)}")
+        raise SystemExit(f"unknown cells {unknown}; known: {sorted(cells)}")
     return names
 
 
