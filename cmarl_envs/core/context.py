@@ -72,6 +72,14 @@ class ContextFeature:
     # ------------------------------------------------------------------ sampling
     def sample(self, rng: np.random.Generator, distribution: Distribution) -> float | list[float]:
         """Draw a value (a list of ``size`` values for a per-entity feature)."""
+        if distribution == "train" and not self.integer:
+            # lo + (hi - lo) * next_double is what Generator.uniform computes, draw for draw (the
+            # same stream, bit for bit), without its per-call argument handling: a reset draws
+            # every feature of every env that ends.
+            lo, width = float(self.train[0]), float(self.train[1]) - float(self.train[0])
+            if self.size is None:
+                return lo + width * rng.random()
+            return [lo + width * u for u in rng.random(self.size).tolist()]
         n = 1 if self.size is None else self.size
         if distribution == "train":
             values = self._uniform(rng, self.train, n)
@@ -170,9 +178,12 @@ def context_space(features: Sequence[ContextFeature]) -> spaces.Dict:
     return spaces.Dict(out)
 
 
+_CANONICAL_JSON = json.JSONEncoder(sort_keys=True, separators=(",", ":"))  # json.dumps's, built once
+
+
 def context_hash(values: Mapping[str, Any]) -> str:
     """A short stable id for a context's values."""
-    blob = json.dumps(values, sort_keys=True, separators=(",", ":")).encode()
+    blob = _CANONICAL_JSON.encode(values).encode()
     return hashlib.sha1(blob).hexdigest()[:10]
 
 

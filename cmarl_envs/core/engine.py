@@ -225,7 +225,7 @@ class ContextualBatch:
             perm = np.arange(self.n_agents)
         self.agent_to_entity[b] = perm
         context = dict(values)
-        context["agent_to_entity"] = [int(j) for j in perm]
+        context["agent_to_entity"] = perm.tolist()  # Python ints
         schedule = self.task.schedule(values)
         if schedule is not None:
             context["schedule"] = schedule

@@ -23,6 +23,23 @@ from cmarl_envs.core.checks import check_int, check_options, check_seed, is_inte
 from cmarl_envs.core.engine import EPISODE_KEY, ContextualBatch
 from cmarl_envs.core.task import BatchedTask
 
+_ATOMS = (float, int, str, bool, type(None))
+
+
+def copy_tree(value: Any) -> Any:
+    """A deep copy of a context: dicts, lists and tuples of numbers and strings copied as such
+    (a fraction of ``copy.deepcopy``'s cost, paid at every episode end), anything else deep-copied."""
+    kind = type(value)
+    if kind in _ATOMS:
+        return value
+    if kind is dict:
+        return {k: copy_tree(v) for k, v in value.items()}
+    if kind is list:
+        return [copy_tree(v) for v in value]
+    if kind is tuple:
+        return tuple(copy_tree(v) for v in value)
+    return copy.deepcopy(value)
+
 
 def joint_observation_space(n_agents: int, obs_dim: int, state_dim: int, n_actions: int | None) -> spaces.Dict:
     """``Dict(obs=[n, obs_dim], state=[state_dim], action_mask=[n, A])`` of the joint view."""
@@ -263,7 +280,7 @@ class BatchedJointVectorEnv(VectorEnv):
     def _objects(self, values: list[Any], ids: NDArray[np.int64]) -> NDArray[Any]:
         out = np.full(self.num_envs, None, dtype=object)
         for b, v in zip(ids, values):
-            out[b] = copy.deepcopy(v)  # callers keep infos; they must not alias the live context
+            out[b] = copy_tree(v)  # callers keep infos; they must not alias the live context
         return out
 
     def _stack(self, stats: list[Mapping[str, Any]], ids: NDArray[np.int64]) -> dict[str, NDArray[Any]]:

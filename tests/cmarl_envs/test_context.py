@@ -234,3 +234,21 @@ def test_any_declared_feature_samples_disjoint_splits(edges, integer, seed):
         assert f.validate(test.tolist()) == test.tolist()
     with pytest.raises(ValueError, match="out of range"):
         f.validate([high + 1, lo, lo])
+
+
+@given(
+    edges=st.lists(st.floats(-100, 100, allow_nan=False), min_size=2, max_size=2, unique=True).map(sorted),
+    size=st.sampled_from([None, 1, 4]),
+    seed=st.integers(0, 2**32 - 1),
+)
+@settings(max_examples=40, deadline=None, derandomize=True, database=None)
+def test_train_draws_are_generator_uniform_draw_for_draw(edges, size, seed):
+    # the sampler's fast path must keep the stream numpy's uniform gives: seeded episodes unchanged
+    lo, hi = edges
+    f = ContextFeature("x", lo, lo - 1, hi + 1, (lo, hi), size=size)
+    ours, numpy_own = np.random.default_rng(seed), np.random.default_rng(seed)
+    for _ in range(4):
+        reference = [float(v) for v in numpy_own.uniform(lo, hi, size=size or 1)]
+        got = f.sample(ours, "train")
+        assert got == (reference[0] if size is None else reference)
+        assert isinstance(got, float) if size is None else all(type(v) is float for v in got)
