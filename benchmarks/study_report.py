@@ -367,6 +367,9 @@ def report(results: Path, docs: Path, planned: int = 3) -> None:
 
     validation = ROOT / "benchmarks" / "results" / "cityflow_validation.json"
     lines += section(runs, validation, planned, mean_ci, interval_estimates)
+    from study_crosscheck import section as crosscheck_section  # BenchMARL's runs, in their own result folder
+
+    lines += crosscheck_section(ROOT / "benchmarks" / "results" / "benchmarl", docs, mean_ci)
     lines += tsne_section(docs)
     if NOTES.exists():
         lines += [NOTES.read_text()]
