@@ -188,12 +188,35 @@ def greedy_evaluation(experiment: Any, task: str, distribution: str, episodes: i
     return first_episode_stats(rollout)
 
 
+def check_resumable(folder: Path, settings: dict[str, Any]) -> None:
+    """Record the settings a checkpoint folder trains under; refuse to resume one made under others.
+
+    BenchMARL restores a checkpoint into whatever experiment it is given: one saved by a run of another
+    budget (a smoke run's smaller replay buffer, say) fails deep inside TorchRL, or trains on silently.
+    """
+    record = folder / "cmarl_settings.json"
+    if record.exists():
+        saved = json.loads(record.read_text())
+        if saved != settings:
+            differ = sorted(k for k in set(saved) | set(settings) if saved.get(k) != settings.get(k))
+            raise SystemExit(
+                f"{folder}: its checkpoints were made with {', '.join(f'{k}={saved.get(k)!r}' for k in differ)}, "
+                f"this run asks for {', '.join(f'{k}={settings.get(k)!r}' for k in differ)}; delete the folder "
+                "to start afresh or pass --checkpoints elsewhere"
+            )
+        return
+    if any(folder.iterdir()):
+        raise SystemExit(f"{folder}: holds checkpoints of unknown settings; delete it or pass --checkpoints elsewhere")
+    write_text_atomic(record, json.dumps(settings, indent=1) + "\n")
+
+
 def run_benchmarl(cell_name: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
     cell = CELLS[cell_name]
     run = run_name(cell_name, seed)
     folder = args.checkpoints / run
     folder.mkdir(parents=True, exist_ok=True)
     budget = args.budget or cell.budget
+    check_resumable(folder, {"cell": cell_name, "seed": seed, "budget": budget, "cell_settings": repr(cell)})
     curve = Curve()
     start = time.time()
     experiment = benchmarl_experiment(cell, seed, budget, folder, curve)
