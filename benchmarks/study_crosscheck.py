@@ -37,21 +37,27 @@ def normalise(record: Run) -> Run:
         final = {s: _unmean(record[f"final_{s}"]) for s in ("train", "test") if record.get(f"final_{s}")}
     curve = sorted({x: (x, stats) for x, stats in curve}.values(), key=lambda p: p[0])  # a repeated point once
     return {"cell": record["cell"], "seed": int(record["seed"]), "group": record["group"], "curve": curve,
-            "final": final}  # fmt: skip
+            "final": final, "budget": record.get("budget")}  # fmt: skip
 
 
 def _unmean(stats: dict[str, Any]) -> dict[str, Any]:
     return {k.removesuffix("_mean"): v for k, v in stats.items() if k != "steps"}
 
 
-def load(results: Path) -> dict[str, list[Run]]:
-    """``cell -> runs`` (sorted by seed) of every cross-check result file under ``results``."""
+def load(results: Path) -> tuple[dict[str, list[Run]], list[str]]:
+    """``cell -> runs`` (sorted by seed) of the cross-check result files under ``results`` trained at their
+    cell's budget, and the names of the files left out (another budget: a smoke run)."""
     out: dict[str, list[Run]] = {}
+    other: list[str] = []
     for path in sorted(results.glob("*.json")):
         run = normalise(json.loads(path.read_text()))
-        if run["cell"] in CELLS:
-            out.setdefault(run["cell"], []).append(run)
-    return {c: sorted(rs, key=lambda r: r["seed"]) for c, rs in out.items()}
+        if run["cell"] not in CELLS:
+            continue
+        if run["budget"] != CELLS[run["cell"]].budget:
+            other.append(path.name)
+            continue
+        out.setdefault(run["cell"], []).append(run)
+    return {c: sorted(rs, key=lambda r: r["seed"]) for c, rs in out.items()}, other
 
 
 def _cell(values: list[float], mean_ci: Any, digits: int = 2) -> str:
@@ -155,7 +161,7 @@ def plot(cells: dict[str, list[Run]], png: Path) -> None:
 
 def section(results: Path, docs: Path, mean_ci: Any) -> list[str]:
     """The cross-check section of ``docs/results.md`` (and its plot, when a run has landed)."""
-    cells = load(results) if results.exists() else {}
+    cells, other = load(results) if results.exists() else ({}, [])
     lines = [
         "## BenchMARL cross-checks (issue 26)",
         "",
@@ -172,6 +178,8 @@ def section(results: Path, docs: Path, mean_ci: Any) -> list[str]:
         *progress(cells),
         "",
     ]
+    if other:
+        lines += [f"Left out, trained at another budget than their cell's: {', '.join(f'`{n}`' for n in other)}.", ""]
     if not cells:
         return lines + ["No cross-check run has landed yet: the Table 1 runs hold both cores.", ""]
     png = docs / "results_crosscheck.png"

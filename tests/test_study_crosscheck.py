@@ -33,14 +33,15 @@ def benchmarl_record(cell: str, seed: int, won: float, ret: float) -> dict:
     curve = [{"frames": f, "episodes": 32, "return": ret * f / 120_000, "battle_won": won * f / 120_000}
              for f in (60_000, 120_000, 120_000)]  # fmt: skip
     final = {s: {"episodes": 100, "return": ret, "battle_won": won} for s in ("train", "test")}
-    return {"runner": "benchmarl", "cell": cell, "seed": seed, "group": "skirmish", "curve": curve, "final": final}
+    return {"runner": "benchmarl", "cell": cell, "seed": seed, "group": "skirmish", "budget": 1_000_000,
+            "curve": curve, "final": final}  # fmt: skip
 
 
 def ours_record(seed: int, ret: float) -> dict:
     curve = [{"steps": s, "return_mean": ret * s / 300_000, "success_mean": 0.0} for s in (100_000, 300_000)]
     final = {"return_mean": ret, "success_mean": 0.0, "length_mean": 100.0}
-    return {"cell": "balance__qmix_ours", "seed": seed, "group": "qmix", "algo": "QMIX", "curve": curve,
-            "final_train": final, "final_test": final}  # fmt: skip
+    return {"cell": "balance__qmix_ours", "seed": seed, "group": "qmix", "algo": "QMIX", "budget": 300_000,
+            "curve": curve, "final_train": final, "final_test": final}  # fmt: skip
 
 
 def test_records_of_both_runners_land_in_their_parts(modules, tmp_path):
@@ -53,6 +54,8 @@ def test_records_of_both_runners_land_in_their_parts(modules, tmp_path):
     rec = benchmarl_record("zerg_5_vs_5__mappo_benchmarl", 0, 0.60, 9.0)  # 41 points over SMACv2's 0.19
     (results / "zerg_5_vs_5__mappo_benchmarl__s0.json").write_text(json.dumps(rec))
     (results / "balance__qmix_ours__s0.json").write_text(json.dumps(ours_record(0, 40.0)))
+    smoke = {**ours_record(1, 99.0), "budget": 1_200}  # a smoke run: left out, and said so
+    (results / "balance__qmix_ours__s1.json").write_text(json.dumps(smoke))
     lines = crosscheck.section(results, tmp_path, report.mean_ci)
     text = "\n".join(lines)
     assert (tmp_path / "results_crosscheck.png").exists()
@@ -65,6 +68,7 @@ def test_records_of_both_runners_land_in_their_parts(modules, tmp_path):
     # final 40 on both splits, last evaluation 40, curve mean of 13.33 and 40
     assert ours == "| QMIX, ours (Table 2) | 1 | 40.00 | 40.00 | 40.00 | 26.67 |"
     assert "No run of this part has landed yet." in text  # fidelity
+    assert "another budget than their cell's: `balance__qmix_ours__s1.json`." in text
 
 
 def test_a_repeated_final_point_counts_once(modules):
