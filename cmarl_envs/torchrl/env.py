@@ -28,6 +28,17 @@ from cmarl_envs.torchrl.specs import CONTEXT, DONE_KEYS, EPISODE, GROUP, Layout,
 _NUMPY = {torch.float32: np.float32, torch.int64: np.int64, torch.bool: np.bool_}
 
 
+def _tensordict(source: dict[str, Any], batch_size: torch.Size, device: torch.device) -> TensorDict:
+    """``TensorDict(source, batch_size=batch_size, device=device)`` without its checks and conversions.
+
+    For sources whose every value is already a tensor (or a tensordict) on ``device`` whose shape starts
+    with ``batch_size``, as :meth:`NativeTorchRLEnv._output` builds them. ``TensorDict._new_unsafe`` is
+    tensordict's own constructor of that case (TorchRL's ``GymLikeEnv`` builds its steps' outputs with it);
+    the checked constructor costs several times more per tensordict, five a step.
+    """
+    return TensorDict._new_unsafe(source, batch_size=batch_size, device=device)
+
+
 def probe_layout(vec: BatchedJointVectorEnv) -> Layout:
     """The sizes of ``vec``'s task, and its episode statistics' names and dtypes from one (unseeded) reset."""
     vec.reset()
@@ -117,8 +128,14 @@ class NativeTorchRLEnv(EnvBase):
         sizes = self.layout.context_sizes
         self._context = {k: np.zeros((B, s), np.int64 if i else np.float32) for k, (s, i) in sizes.items()}
         self._agent_to_entity = np.zeros((B, self.layout.n_agents), np.int64)
-        self._terminated = np.zeros(B, bool)
-        self._truncated = np.zeros(B, bool)
+        # [3, B]: the latest done, terminated and truncated flags (DONE_KEYS' order), written in place (the
+        # env is a torch Module: its attribute assignment is not free)
+        self._flags = np.zeros((len(DONE_KEYS), B), bool)
+        self._episode_dtypes = {k: torch_dtype(d) for k, d in self.layout.episode_stats.items()}
+        self._sizes = torch.Size([B]), torch.Size([B, self.layout.n_agents])
+        # the action spec's mask as last set (the tensor and, on the CPU, the array it shares memory with)
+        self._spec_mask: torch.Tensor | None = None
+        self._spec_mask_array: NDArray[np.bool_] | None = None
         self._seed: int | None = None
         if seed is not None:
             self.set_seed(seed)
@@ -147,11 +164,9 @@ class NativeTorchRLEnv(EnvBase):
         options = None if mask.all() else {"reset_mask": mask}
         obs, info = self._vec.reset(seed=seed, options=options)
         self._read_contexts(ids, info["context"])
-        self._terminated[ids] = False
-        self._truncated[ids] = False
-        episode = {k: np.zeros((self.num_envs, 1), d) for k, d in self.layout.episode_stats.items()}
+        self._flags[:, ids] = False
         reward = None  # a reset has none
-        return self._output(obs, reward, np.zeros((self.num_envs, self.layout.n_agents)), episode)
+        return self._output(obs, reward, np.zeros((self.num_envs, self.layout.n_agents)), self._episode(None))
 
     def _reset_mask(self, tensordict: TensorDictBase | None) -> NDArray[np.bool_]:
         """``[B]``: the envs TorchRL asks to reset (root ``_reset`` or any agent's), all without one."""
@@ -181,15 +196,30 @@ class NativeTorchRLEnv(EnvBase):
             action = action.unsqueeze(0)
         actions = action.detach().cpu().numpy()
         obs, reward, terminated, truncated, info = self._vec.step(actions)
-        self._terminated, self._truncated = terminated, truncated
-        episode = {k: np.zeros((self.num_envs, 1), d) for k, d in self.layout.episode_stats.items()}
-        if EPISODE_KEY in info:
-            ended = info["_" + EPISODE_KEY]
-            for k, column in info[EPISODE_KEY].items():
-                if k not in episode:
-                    raise RuntimeError(f"{self.name}: episode statistic {k!r} is not in the spec {list(episode)}")
-                episode[k][ended, 0] = column[ended]
-        return self._output(obs, reward, info["individual_reward"], episode)
+        flags = self._flags
+        flags[1], flags[2] = terminated, truncated
+        np.logical_or(flags[1], flags[2], out=flags[0])
+        return self._output(obs, reward, info["individual_reward"], self._episode(info))
+
+    def _episode(self, info: Mapping[str, Any] | None) -> dict[str, torch.Tensor]:
+        """``{stat: [B, 1]}``: each statistic of the episodes that ended this step, 0 elsewhere."""
+        B = self.num_envs
+        dtypes = self._episode_dtypes
+        stats = None if info is None else info.get(EPISODE_KEY)
+        if stats is None:  # no episode ended: zeros
+            return {k: torch.zeros((B, 1), dtype=d) for k, d in dtypes.items()}
+        for k in stats:
+            if k not in dtypes:
+                raise RuntimeError(f"{self.name}: episode statistic {k!r} is not in the spec {list(dtypes)}")
+        ended = info["_" + EPISODE_KEY]
+        out = {}
+        for k, d in dtypes.items():
+            column = stats.get(k)
+            if column is None:
+                out[k] = torch.zeros((B, 1), dtype=d)
+            else:  # np.where makes a fresh array, 0 where no episode ended
+                out[k] = torch.from_numpy(np.where(ended, column, 0).astype(_NUMPY[d], copy=False).reshape(B, 1))
+        return out
 
     # ------------------------------------------------------------------- output
     def _output(
@@ -197,44 +227,68 @@ class NativeTorchRLEnv(EnvBase):
         obs: Mapping[str, NDArray[Any]],
         reward: NDArray[np.float64] | None,
         individual: NDArray[np.float64],
-        episode: Mapping[str, NDArray[Any]],
+        episode: Mapping[str, torch.Tensor],
     ) -> TensorDictBase:
+        # Every tensor has memory of its own, written this step (a stored trajectory must not alias arrays the
+        # engine may reuse, nor another step's tensors): numpy makes each array (a copy, or a fresh result) and
+        # torch.from_numpy wraps it, a fraction of the fixed cost of torch.tensor and of torch's own ops, which
+        # counts at small B. Each tensordict is built with its batch size, from tensors of that leading shape,
+        # by _tensordict, without TensorDict's checks.
         B, n, dev = self.num_envs, self.layout.n_agents, self.device
+        cpu = dev.type == "cpu"
+        B1, Bn = self._sizes
 
-        def t(x: NDArray[Any], dtype: torch.dtype = torch.float32) -> torch.Tensor:
-            # a copy: a stored trajectory must not alias arrays the engine may reuse (from_numpy of a copy:
-            # a quarter of torch.tensor's fixed cost, which counts at small B)
-            out = torch.from_numpy(np.array(x, dtype=_NUMPY[dtype], copy=True))
-            return out if dev.type == "cpu" else out.to(dev)
+        def t(x: NDArray[Any]) -> torch.Tensor:  # x: a fresh array of the right dtype
+            out = torch.from_numpy(x)
+            return out if cpu else out.to(dev)
 
-        done = self._terminated | self._truncated
-        flags = {"done": done, "terminated": self._terminated, "truncated": self._truncated}
+        # the root's flags are the rows of a copy of [3, B] _flags; the group's, the same for each of the n
+        # agents, the rows of its np.repeat
+        flags = self._flags.copy()
+        spread = np.repeat(flags, n, axis=1)
         agents: dict[str, Any] = {
-            "observation": t(obs["obs"]),
-            "info": {"individual_reward": t(individual[..., None])},
-            **{k: t(np.broadcast_to(flags[k][:, None, None], (B, n, 1)), torch.bool) for k in DONE_KEYS},
+            "observation": t(np.array(obs["obs"], dtype=np.float32)),
+            **{k: t(spread[i].reshape(B, n, 1)) for i, k in enumerate(DONE_KEYS)},
+            "info": _tensordict({"individual_reward": t(individual.astype(np.float32).reshape(B, n, 1))}, Bn, dev),
         }
         if reward is not None:
-            agents["reward"] = t(np.broadcast_to(reward[:, None, None], (B, n, 1)))
+            agents["reward"] = t(np.repeat(reward.astype(np.float32, copy=False), n).reshape(B, n, 1))
         if "action_mask" in obs:
-            mask = t(obs["action_mask"], torch.bool)
-            agents["action_mask"] = mask
-            # the spec's mask is what rand_action() and rollout() without a policy sample under
-            spec = self.full_action_spec[GROUP, "action"]
-            spec.update_mask(mask.clone() if self.batched else mask[0].clone())
+            mask = obs["action_mask"].astype(np.bool_)
+            agents["action_mask"] = t(mask)
+            self._update_spec_mask(mask, cpu)
+        context = {k: t(v.copy()) for k, v in self._context.items()}
+        context["agent_to_entity"] = t(self._agent_to_entity.copy())
         source = {
-            GROUP: agents,
-            "state": t(obs["state"]),
-            EPISODE: {k: t(v, torch_dtype(v.dtype)) for k, v in episode.items()},
-            CONTEXT: {
-                **{k: t(v, torch_dtype(v.dtype)) for k, v in self._context.items()},
-                "agent_to_entity": t(self._agent_to_entity, torch.int64),
-            },
-            **{k: t(flags[k][:, None], torch.bool) for k in DONE_KEYS},
+            GROUP: _tensordict(agents, Bn, dev),
+            "state": t(np.array(obs["state"], dtype=np.float32)),
+            EPISODE: _tensordict({k: v if cpu else v.to(dev) for k, v in episode.items()}, B1, dev),
+            CONTEXT: _tensordict(context, B1, dev),
+            **{k: t(flags[i].reshape(B, 1)) for i, k in enumerate(DONE_KEYS)},
         }
-        out = TensorDict(source, batch_size=[B], device=dev)
-        out[GROUP].batch_size = torch.Size([B, n])
+        out = _tensordict(source, B1, dev)
         return out if self.batched else out.squeeze(0)
+
+    def _update_spec_mask(self, mask: NDArray[np.bool_], cpu: bool) -> None:
+        # The action spec's mask is what rand_action() and rollout() without a policy sample under: a copy of
+        # the step's, set unless the spec still holds the one set last and it has these values (physics tasks'
+        # masks never change; the comparison costs a fraction of update_mask's checks).
+        spec = self.full_action_spec[GROUP, "action"]
+        if cpu and spec.mask is self._spec_mask and np.array_equal(mask, self._spec_mask_array):
+            return
+        array = mask.copy()
+        tensor = torch.from_numpy(array) if cpu else torch.from_numpy(array).to(self.device)
+        spec.update_mask(tensor if self.batched else tensor[0])
+        self._spec_mask, self._spec_mask_array = spec.mask, array
+
+    def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
+        # EnvBase.step's pass over _step's output reshapes each reward to its spec's shape and fills in the done
+        # keys _step left out. _output leaves none out and gives each its spec's shape (the test
+        # test_step_output_is_complete checks that the pass changes nothing), so it is skipped, unless
+        # run_type_checks asks for the type checks that come with it.
+        if self.run_type_checks:
+            return super()._step_proc_data(next_tensordict_out)
+        return next_tensordict_out
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         """Release the simulator."""

@@ -13,8 +13,8 @@ torchrl = pytest.importorskip("torchrl")
 # importing torchrl sets the process-wide start method to "spawn"; the rest of the suite expects the default
 multiprocessing.set_start_method(_start_method, force=True)
 
-from torchrl.envs import ActionMask, TransformedEnv  # noqa: E402
-from torchrl.envs.utils import check_env_specs  # noqa: E402
+from torchrl.envs import ActionMask, EnvBase, TransformedEnv  # noqa: E402
+from torchrl.envs.utils import check_env_specs, step_mdp  # noqa: E402
 from torchrl.modules import MaskedCategorical  # noqa: E402
 
 import cmarl_envs  # noqa: E402
@@ -120,6 +120,85 @@ def test_action_mask_transform_and_masked_categorical():
 
     td = env.rollout(12, policy=policy, break_when_any_done=False)
     assert td["agents", "action_mask"].gather(-1, td["agents", "action"].unsqueeze(-1)).all()
+
+
+def _byte_bounds(x):
+    a = x.detach().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
+    bounds = getattr(np, "byte_bounds", None) or np.lib.array_utils.byte_bounds  # numpy 2 moved it
+    return bounds(a)
+
+
+@pytest.mark.parametrize("name", ["dispersion", "zerg_5_vs_5"])
+@pytest.mark.parametrize("num_envs", [None, 3])
+def test_step_tensors_have_memory_of_their_own(name, num_envs):
+    """No returned tensor shares memory with another (of any step), with the spec's mask or with the engine's arrays."""
+    env = NativeTorchRLEnv(name, num_envs, seed=0, max_cycles=3)
+    vec, engine_arrays = env.vector_env, []
+    step = vec.step
+
+    def recording_step(actions):
+        obs, reward, terminated, truncated, info = out = step(actions)
+        engine_arrays.extend([*obs.values(), reward, terminated, truncated, info["individual_reward"]])
+        engine_arrays.extend(info.get("cmarl_episode", {}).values())
+        return out
+
+    vec.step = recording_step
+    td, kept = env.reset(), []
+    kept.extend(td.values(True, True))
+    for _ in range(5):  # episodes end at step 3 and restart
+        td = env.rand_step(td)
+        kept.extend(td["next"].values(True, True))
+        td = step_mdp(td)
+    assert td["episode", "length"].eq(0).all() and kept, "the statistics of the step 3 endings were seen"
+    spec_mask = env.full_action_spec["agents", "action"].mask
+    spans = sorted(
+        (*_byte_bounds(x), k)
+        for k, x in enumerate([*kept, spec_mask])
+        if x.numel()  # an empty tensor has no memory to share
+    )
+    for (_, hi, a), (lo, _, b) in zip(spans, spans[1:]):
+        assert hi <= lo, f"returned tensors {a} and {b} share memory"
+    for arr in engine_arrays:
+        lo, hi = _byte_bounds(arr)
+        assert all(h <= lo or hi <= l for l, h, _ in spans), "a returned tensor aliases an engine array"
+    env.close()
+
+
+@pytest.mark.parametrize("name", ["balance", "zerg_5_vs_5"])
+@pytest.mark.parametrize("num_envs", [None, 1, 3])
+def test_step_output_is_complete(name, num_envs):
+    """EnvBase.step's completion pass (skipped by NativeTorchRLEnv._step_proc_data) would change nothing."""
+    env = NativeTorchRLEnv(name, num_envs, seed=0, max_cycles=2)
+    td = env.reset()
+    for _ in range(3):  # the second step ends the episodes
+        out = env._step(env.rand_action(td))
+        completed = EnvBase._step_proc_data(env, out.clone())
+        assert set(completed.keys(True, True)) == set(out.keys(True, True))
+        assert completed.batch_size == out.batch_size
+        for key, value in out.items(True, True):
+            assert completed[key].shape == value.shape and completed[key].dtype == value.dtype, key
+            assert torch.equal(completed[key], value), key
+        td = step_mdp(td.set("next", out))
+    env.close()
+
+
+def test_spec_mask_follows_the_step_after_outside_changes():
+    env = make_torchrl_env("protoss_5_vs_5", 2, seed=0, max_cycles=20)
+    td = env.reset()
+    spec = env.full_action_spec["agents", "action"]
+
+    def legal_step(td):
+        td["agents", "action"] = td["agents", "action_mask"].long().argmax(-1)  # the first legal action
+        return step_mdp(env.step(td))
+
+    spec.update_mask(None)  # replaced: the next step sets it again
+    td = legal_step(td)
+    assert torch.equal(spec.mask, td["agents", "action_mask"])
+    spec.mask.fill_(True)  # changed in place: the next step sets it again
+    td = legal_step(td)
+    assert not td["agents", "action_mask"].all(), "some actions are masked"
+    assert torch.equal(spec.mask, td["agents", "action_mask"])
+    env.close()
 
 
 def test_context_and_statistics_are_numeric():
