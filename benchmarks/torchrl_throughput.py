@@ -13,7 +13,8 @@ For each physics task and batch size B (a frame is one env-step of one of the B 
   only (one Python step per env);
 - the wrapper's own cost: ``env.step(td)`` of the native env against the
   :class:`~cmarl_envs.core.vector.BatchedJointVectorEnv` step underneath, both with the same
-  pre-drawn actions; ``overhead = 1 - t_vector / t_native`` (the issue's bar: below 20 % at B = 1,024).
+  pre-drawn actions, in ``--repeats`` interleaved rounds; ``overhead = 1 - t_vector / t_native``, the
+  median over rounds (the issue's bar: below 20 % at B = 1,024).
 
 ``--traffic`` adds the traffic choice, random rollouts at B = 2 on ``traffic_grid3x4``: our env
 over our ``ShardedVectorEnv`` (what :func:`cmarl_envs.torchrl.make_torchrl_env` builds) against
@@ -42,6 +43,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -89,6 +91,7 @@ def step_times(task: str, batch: int, steps: int, repeats: int) -> dict[str, flo
 
     def native() -> None:
         for t in range(steps):
+            td.pop("next", None)  # what a rollout passes in: the step's root keys, no previous "next" to merge
             td.set(("agents", "action"), pool[t % 8])
             env.step(td)
 
@@ -98,14 +101,15 @@ def step_times(task: str, batch: int, steps: int, repeats: int) -> dict[str, flo
         for t in range(steps):
             vec.step(arrays[t % 8])
 
-    # interleaved, so that the load of the moment weighs on both alike; seconds per step, the best repeat
-    t_native, t_vector = float("inf"), float("inf")
+    # Interleaved rounds, so that the load of the moment weighs on both alike: seconds per step, the best
+    # round of each, and the overhead as the median over rounds of each round's own ratio (a best-of pair
+    # taken from different rounds reads the machine's noise as a negative overhead).
     native()
-    for _ in range(repeats):
-        t_native = min(t_native, 1.0 / best_rate(steps, native, 1))
-        t_vector = min(t_vector, 1.0 / best_rate(steps, vector, 1))
+    rounds = [(1.0 / best_rate(steps, native, 1), 1.0 / best_rate(steps, vector, 1)) for _ in range(repeats)]
     env.close()
-    return {"native_step_s": t_native, "vector_step_s": t_vector, "overhead": 1.0 - t_vector / t_native}
+    t_native, t_vector = min(n for n, _ in rounds), min(v for _, v in rounds)
+    overhead = float(np.median([1.0 - v / n for n, v in rounds]))
+    return {"native_step_s": t_native, "vector_step_s": t_vector, "overhead": overhead}
 
 
 def vmas_env(task: str, batch: int) -> VmasEnv:
