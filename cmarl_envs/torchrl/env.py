@@ -28,6 +28,9 @@ from cmarl_envs.torchrl.specs import CONTEXT, DONE_KEYS, EPISODE, GROUP, Layout,
 _NUMPY = {torch.float32: np.float32, torch.int64: np.int64, torch.bool: np.bool_}
 
 
+_NEW_UNSAFE = getattr(TensorDict, "_new_unsafe", None)  # private in tensordict (0.x): looked up once, optional
+
+
 def _tensordict(source: dict[str, Any], batch_size: torch.Size, device: torch.device) -> TensorDict:
     """``TensorDict(source, batch_size=batch_size, device=device)`` without its checks and conversions.
 
@@ -36,7 +39,9 @@ def _tensordict(source: dict[str, Any], batch_size: torch.Size, device: torch.de
     tensordict's own constructor of that case (TorchRL's ``GymLikeEnv`` builds its steps' outputs with it);
     the checked constructor costs several times more per tensordict, five a step.
     """
-    return TensorDict._new_unsafe(source, batch_size=batch_size, device=device)
+    if _NEW_UNSAFE is None:  # a tensordict without it: the checked constructor, the same result
+        return TensorDict(source, batch_size=batch_size, device=device)
+    return _NEW_UNSAFE(source, batch_size=batch_size, device=device)
 
 
 def probe_layout(vec: BatchedJointVectorEnv) -> Layout:

@@ -182,6 +182,30 @@ def test_step_output_is_complete(name, num_envs):
     env.close()
 
 
+def test_checked_tensordicts_where_tensordict_lacks_its_unchecked_constructor(monkeypatch):
+    """A tensordict without the private ``TensorDict._new_unsafe``: the same steps, through the checked one."""
+    import cmarl_envs.torchrl.env as native
+
+    def steps():
+        env = NativeTorchRLEnv("zerg_5_vs_5", 3, seed=0, max_cycles=3)
+        td, outs = env.reset(), []
+        for _ in range(4):
+            td["agents", "action"] = td["agents", "action_mask"].long().argmax(-1)
+            out = env.step(td)
+            outs.append(out["next"].clone())
+            td = step_mdp(out)
+        env.close()
+        return outs
+
+    unchecked = steps()
+    monkeypatch.setattr(native, "_NEW_UNSAFE", None)
+    checked = steps()
+    for a, b in zip(unchecked, checked):
+        assert a.batch_size == b.batch_size and a["agents"].batch_size == b["agents"].batch_size
+        assert set(a.keys(True, True)) == set(b.keys(True, True))
+        assert all(torch.equal(a[k], b[k]) for k in a.keys(True, True))
+
+
 def test_spec_mask_follows_the_step_after_outside_changes():
     env = make_torchrl_env("protoss_5_vs_5", 2, seed=0, max_cycles=20)
     td = env.reset()
