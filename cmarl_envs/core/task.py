@@ -55,10 +55,14 @@ class BatchedTask(ABC):
         """Receive the engine's ``[B, n]`` name-to-entity map (a view, updated in place)."""
         self.agent_to_entity = agent_to_entity
         self._rows = np.arange(self.num_envs)[:, None]
+        self._row_starts = self._rows * agent_to_entity.shape[1]  # first flat row of each env
 
     def by_agent(self, x: NDArray[Any]) -> NDArray[Any]:
         """Reorder an ``[B, n, ...]`` entity-order array into agent-name order."""
-        return x[self._rows, self.agent_to_entity]
+        # One flat take: several times cheaper than x[rows, agent_to_entity] at large B.
+        B, n = self.agent_to_entity.shape
+        flat = (self._row_starts + self.agent_to_entity).ravel()
+        return x.reshape(B * n, *x.shape[2:]).take(flat, axis=0).reshape(x.shape)
 
     @classmethod
     def has_action_mask(cls) -> bool:

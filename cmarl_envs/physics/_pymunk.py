@@ -388,15 +388,16 @@ class PhysicsBatch:
         self._state[:] = self._get_dyn
 
     def _clamp(self) -> None:
-        clipped = np.clip(self.pos, self._low, self._high)
-        moved = (clipped != self.pos).any(axis=2)  # [B, K]
-        if not moved.any():
+        pos = self.pos
+        out = ~((pos >= self._low) & (pos <= self._high))  # [B, K, 2]; NaN counts as moved, as clip's != found
+        moved = np.flatnonzero(out)
+        if not moved.size:
             return
-        self.pos[:] = clipped
+        np.clip(pos, self._low, self._high, out=pos)
         self._pose_dyn[..., 0] = self.angle
-        self._pose_dyn[..., 1:] = clipped
+        self._pose_dyn[..., 1:] = pos
         # Written at the start of the next step, with the space's data in cache (or by flush).
-        self._pending = np.unique(self._space_of[moved.any(axis=1)]).tolist()
+        self._pending = np.unique(self._space_of[moved // out[0].size]).tolist()
 
     # ---------------------------------------------------------------- drawing
     def env_shapes(self, b: int) -> list[pymunk.Shape]:

@@ -179,19 +179,29 @@ class DispersionTask(PhysicsTask):
 
     def _eat(self) -> None:
         """VMAS's shared and individual eating rewards, then ``eaten |= anyone on it``."""
-        gap = self.world.pos[:, : self.n_agents, None] - self.food[:, None]  # [B, n, F, 2]
-        on = np.einsum("bnfk,bnfk->bnf", gap, gap) < self.eat_distance**2  # [B, n, F]
+        pos = self.world.pos
+        # dx^2 + dy^2 per axis: the same sum, bit for bit, as einsum over a [B, n, F, 2] gap, a third of its cost
+        dx = pos[:, : self.n_agents, 0, None] - self.food[:, None, :, 0]  # [B, n, F]
+        dy = pos[:, : self.n_agents, 1, None] - self.food[:, None, :, 1]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        on = dx < self.eat_distance**2  # [B, n, F]
         fresh = on & ~self.eaten[:, None]  # [B, n, F]: on a food nobody has eaten yet
-        if not fresh.any():  # most steps: nothing to eat anywhere
-            self._reward = np.zeros(self.num_envs)
-            self._individual = np.zeros((self.num_envs, self.n_agents))
+        self._reward = np.zeros(self.num_envs)
+        self._individual = np.zeros((self.num_envs, self.n_agents))
+        hits = np.flatnonzero(fresh)
+        if not hits.size:  # nothing to eat anywhere
             return
-        on_count = fresh.sum(axis=1)  # [B, F]
+        # Only the few envs where something is eaten: the same reductions, on their rows alone.
+        envs = np.unique(hits // (self.n_agents * self.n_food))
+        fresh = fresh[envs]
+        on_count = fresh.sum(axis=1)  # [E, F]
         just_eaten = on_count > 0
-        self._reward = just_eaten.sum(axis=1).astype(np.float64)
-        share = np.divide(1.0, on_count, out=np.zeros(on_count.shape), where=just_eaten)  # [B, F]
-        self._individual = (fresh * share[:, None]).sum(axis=2)
-        self.eaten |= just_eaten
+        self._reward[envs] = just_eaten.sum(axis=1)
+        share = np.divide(1.0, on_count, out=np.zeros(on_count.shape), where=just_eaten)  # [E, F]
+        self._individual[envs] = (fresh * share[:, None]).sum(axis=2)
+        self.eaten[envs] |= just_eaten
 
     def observations(self) -> NDArray[np.float32]:
         w, n = self.world, self.n_agents

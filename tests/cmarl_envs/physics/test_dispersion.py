@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
+from test_sharded_vector import first_difference, random_actions
 
 import cmarl_envs
 from cmarl_envs.core.engine import episode_stats
-from cmarl_envs.physics.dispersion import AGENT_RADIUS
+from cmarl_envs.core.vector import BatchedJointVectorEnv
+from cmarl_envs.physics.dispersion import AGENT_RADIUS, DispersionTask
 
 FOOD = {"food_x": [0.6, -0.5, -0.7, 0.3], "food_y": [0.5, 0.6, -0.4, -0.7]}
 
@@ -181,3 +183,43 @@ def test_matches_vmas_dispersion_rewards_and_observations():
         if term["agent_0"]:
             break
     assert total == 4.0
+
+
+class _WholeBatchEating(DispersionTask):
+    """Eating as computed before issue 27's speed-up: an einsum over the ``[B, n, F, 2]`` gaps and
+    every reduction over the whole batch."""
+
+    def _eat(self) -> None:
+        gap = self.world.pos[:, : self.n_agents, None] - self.food[:, None]
+        on = np.einsum("bnfk,bnfk->bnf", gap, gap) < self.eat_distance**2
+        fresh = on & ~self.eaten[:, None]
+        on_count = fresh.sum(axis=1)
+        just_eaten = on_count > 0
+        self._reward = just_eaten.sum(axis=1).astype(np.float64)
+        share = np.divide(1.0, on_count, out=np.zeros(on_count.shape), where=just_eaten)
+        self._individual = (fresh * share[:, None]).sum(axis=2)
+        self.eaten |= just_eaten
+
+
+def test_eating_on_the_hit_rows_equals_the_whole_batch_bit_for_bit():
+    """Rewards, individual shares, eaten flags and observations equal the whole-batch computation,
+    with food shared by several agents (pinned at the start) and food eaten along random walks."""
+    B, steps = 96, 160
+    crowded = _pinned(food_x=[0.0, 0.03, -0.04, 0.5], food_y=[0.0, 0.02, 0.0, -0.3])  # 4 agents on 3 foods
+    runs = []
+    for task_class in (DispersionTask, _WholeBatchEating):
+        env = BatchedJointVectorEnv(task_class, num_envs=B, max_cycles=40)
+        rng = np.random.default_rng(3)
+        out = [env.reset(seed=5)]
+        for t in range(steps):
+            if t % 50 == 10:
+                mask = np.arange(B) % 3 == 0
+                out.append(env.reset(options={"reset_mask": mask, "context": crowded}))
+            out.append(env.step(random_actions(env, rng)))
+        runs.append(out)
+    assert first_difference(runs[1], runs[0]) is None
+    steps_out = [o for o in runs[0] if len(o) == 5]
+    rewards = np.stack([o[1] for o in steps_out])
+    shares = np.stack([o[4]["individual_reward"] for o in steps_out])
+    assert rewards.sum() > 3 * (B // 3) * 3, "the crowded starts and the random walks must both eat"
+    assert ((shares > 0) & (shares < 1)).any(), "some food must be shared between agents"
