@@ -207,6 +207,7 @@ class PhysicsBatch:
         self._ptrs = [space._space for space in self.spaces]
         self._setter = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
         self._getter = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
+        self._body_ptrs = [body._body for bodies in self.bodies for body in bodies]  # [B * K], env-major
         self._vel_io = _Records(self._vel_rec, VEL)
         self._force_io = _Records(self._force_rec, FORCE)
         self._pose_io = _Records(self._pose_rec, POSE)
@@ -227,6 +228,7 @@ class PhysicsBatch:
         "_ptrs",
         "_setter",
         "_getter",
+        "_body_ptrs",
         "_vel_io",
         "_force_io",
         "_pose_io",
@@ -268,6 +270,38 @@ class PhysicsBatch:
         self._fresh[b] = True
         return self.bodies[b]
 
+    def reset_envs(self, env_ids: NDArray[np.int64]) -> None:
+        """:meth:`reset_env` for many envs at once; then :meth:`set_masses`, :meth:`place_all` and ``sync``."""
+        env_ids = np.asarray(env_ids, np.int64)
+        if not self.shared:
+            for b in env_ids.tolist():
+                self._worlds[b].rebuild()
+        self._placed[env_ids] = self._build_pose[env_ids]
+        self._fresh[env_ids] = True
+
+    def set_masses(self, env_ids: NDArray[np.int64], masses: NDArray[np.float64]) -> None:
+        """Set the masses ``[E, K]`` of every dynamic body of ``env_ids`` (``body.mass = m`` for each, by
+        pymunk's own setter function without its Python property); read back by ``sync``."""
+        env_ids = np.asarray(env_ids, np.int64)
+        masses = np.broadcast_to(np.asarray(masses, np.float64), (env_ids.size, self.n_bodies))
+        if not ((masses > 0.0) & (masses < np.inf)).all():
+            raise ValueError(f"masses {masses.tolist()}: dynamic bodies need a finite mass > 0")
+        set_mass, ptrs, K = C[1].cpBodySetMass, self._body_ptrs, self.n_bodies
+        for first, row in zip((env_ids * K).tolist(), masses.tolist()):
+            for k, m in enumerate(row):
+                set_mass(ptrs[first + k], m)
+
+    def place_all(
+        self, env_ids: NDArray[np.int64], positions: NDArray[np.float64], angles: NDArray[np.float64] | float = 0.0
+    ) -> None:
+        """:meth:`place` every dynamic body of ``env_ids``: ``positions`` ``[E, K, 2]``, ``angles`` ``[E, K]``."""
+        env_ids = np.asarray(env_ids, np.int64)
+        if not self._fresh[env_ids].all():
+            b = int(env_ids[~self._fresh[env_ids]][0])
+            raise RuntimeError(f"place_all at env {b} outside a reset: call reset_envs first, sync after")
+        self._placed[env_ids, :, 0] = angles
+        self._placed[env_ids, :, 1:] = positions
+
     def select_static(self, b: int, keep: Sequence[bool] | NDArray[np.bool_]) -> None:
         """Remove the static shapes of env ``b`` not flagged in ``keep`` (in build order); call after ``reset_env``."""
         if self.shared:
@@ -306,11 +340,13 @@ class PhysicsBatch:
             each(self._ptrs[i], getter, self._get_io.data)
         self._get_io.check()
         self._state[env_ids] = self._get_dyn[env_ids]
-        for b in env_ids:
-            bodies = self.bodies[b]
-            self.mass[b] = [body.mass for body in bodies]
-            self.inv_mass[b] = 1.0 / self.mass[b]
-            self.inv_moment[b] = [0.0 if body.moment == float("inf") else 1.0 / body.moment for body in bodies]
+        lib, ptrs, K = C[1], self._body_ptrs, self.n_bodies
+        rows = [ptrs[first : first + K] for first in (env_ids * K).tolist()]
+        mass = np.array([[lib.cpBodyGetMass(p) for p in row] for row in rows]).reshape(env_ids.size, K)
+        moment = np.array([[lib.cpBodyGetMoment(p) for p in row] for row in rows]).reshape(env_ids.size, K)
+        self.mass[env_ids] = mass
+        self.inv_mass[env_ids] = 1.0 / mass
+        self.inv_moment[env_ids] = 1.0 / moment  # 0 for an infinite moment (a body that cannot turn)
         self.force[env_ids] = 0.0
         self.torque[env_ids] = 0.0
 
@@ -388,16 +424,24 @@ class PhysicsBatch:
         self._state[:] = self._get_dyn
 
     def _clamp(self) -> None:
-        pos = self.pos
-        out = ~((pos >= self._low) & (pos <= self._high))  # [B, K, 2]; NaN counts as moved, as clip's != found
-        moved = np.flatnonzero(out)
-        if not moved.size:
+        # Per axis on the [B * K] strided columns: 1-D reductions and clips are several times
+        # cheaper than the same on the [B, K, 2] view. NaN fails every compare: it counts as
+        # moved and is written back as it is, as np.clip leaves it.
+        columns = (self._state.reshape(-1, 6)[:, 1], self._state.reshape(-1, 6)[:, 2])  # x, y of every body
+        bounds = list(zip(self._low.tolist(), self._high.tolist()))
+        if all(col.min() >= lo and col.max() <= hi for col, (lo, hi) in zip(columns, bounds)):
             return
-        np.clip(pos, self._low, self._high, out=pos)
-        self._pose_dyn[..., 0] = self.angle
-        self._pose_dyn[..., 1:] = pos
+        if self.shared:
+            self._pending = [0]
+        else:
+            moved = np.zeros(columns[0].size, bool)
+            for col, (lo, hi) in zip(columns, bounds):
+                moved |= ~((col >= lo) & (col <= hi))
+            self._pending = np.unique(self._space_of[np.flatnonzero(moved) // self.n_bodies]).tolist()
+        for col, (lo, hi) in zip(columns, bounds):
+            np.clip(col, lo, hi, out=col)
         # Written at the start of the next step, with the space's data in cache (or by flush).
-        self._pending = np.unique(self._space_of[moved // out[0].size]).tolist()
+        self._pose_dyn[:] = self._state[..., :3]
 
     # ---------------------------------------------------------------- drawing
     def env_shapes(self, b: int) -> list[pymunk.Shape]:

@@ -111,6 +111,29 @@ class ReferencePhysicsBatch:
         self._fresh[b] = True
         return self.bodies[b]
 
+    def reset_envs(self, env_ids: NDArray[np.int64]) -> None:
+        """:meth:`reset_env` for each of ``env_ids``."""
+        for b in env_ids:
+            self.reset_env(int(b))
+
+    def set_masses(self, env_ids: NDArray[np.int64], masses: NDArray[np.float64]) -> None:
+        """``body.mass = m`` for every dynamic body of ``env_ids`` (``masses`` ``[E, K]``, or ``[E, 1]``)."""
+        masses = np.broadcast_to(np.asarray(masses, np.float64), (len(env_ids), self.n_bodies))
+        for b, row in zip(env_ids, masses):
+            for body, m in zip(self.bodies[int(b)], row):
+                body.mass = float(m)
+
+    def place_all(
+        self, env_ids: NDArray[np.int64], positions: NDArray[np.float64], angles: NDArray[np.float64] | float = 0.0
+    ) -> None:
+        """:meth:`place` for every dynamic body of ``env_ids``."""
+        shape = (len(env_ids), self.n_bodies)
+        positions = np.broadcast_to(np.asarray(positions, np.float64), (*shape, 2))
+        angles = np.broadcast_to(np.asarray(angles, np.float64), shape)
+        for row, b in enumerate(env_ids):
+            for k in range(self.n_bodies):
+                self.place(int(b), k, positions[row, k], angles[row, k])
+
     def select_static(self, b: int, keep: Sequence[bool] | NDArray[np.bool_]) -> None:
         """Keep only the static shapes of env ``b`` flagged in ``keep`` (in build order); call after ``reset_env``."""
         space = self.spaces[b]

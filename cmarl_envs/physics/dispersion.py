@@ -156,16 +156,18 @@ class DispersionTask(PhysicsTask):
         return [circle(space, 1.0, AGENT_RADIUS, collide=False) for _ in range(self.n_agents)]
 
     def reset_envs(self, env_ids: NDArray[np.int64], contexts: list[dict[str, Any]]) -> None:
-        w = self.world
-        for b, ctx in zip(env_ids, contexts):
-            for body in w.reset_env(b):
-                body.mass = ctx["agent_mass"]
-            for i in range(self.n_agents):
-                w.place(b, i, (0.0, 0.0))
-            self.food[b, :, 0] = ctx["food_x"]
-            self.food[b, :, 1] = ctx["food_y"]
-            w.drag[b] = ctx["drag"]
-            self.force_scale[b] = ctx["agent_force_scale"]
+        w, E = self.world, len(env_ids)
+
+        def column(name: str, width: int) -> NDArray[np.float64]:
+            return np.array([ctx[name] for ctx in contexts], np.float64).reshape(E, width)
+
+        w.reset_envs(env_ids)
+        w.set_masses(env_ids, column("agent_mass", 1))
+        w.place_all(env_ids, 0.0)  # every agent at rest at the origin
+        self.food[env_ids, :, 0] = column("food_x", self.n_food)
+        self.food[env_ids, :, 1] = column("food_y", self.n_food)
+        w.drag[env_ids] = column("drag", 1)
+        self.force_scale[env_ids] = column("agent_force_scale", self.n_agents)
         w.sync(env_ids)
         self.eaten[env_ids] = False
         self._reward[env_ids] = 0.0
