@@ -208,6 +208,8 @@ class PhysicsBatch:
         self._setter = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
         self._getter = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
         self._body_ptrs = [body._body for bodies in self.bodies for body in bodies]  # [B * K], env-major
+        B, K = self.num_envs, self.n_bodies
+        self._scratch = (np.empty((B, K, 2)), np.empty((B, K, 2)), np.empty((B, K)), np.empty((B, K)))
         self._vel_io = _Records(self._vel_rec, VEL)
         self._force_io = _Records(self._force_rec, FORCE)
         self._pose_io = _Records(self._pose_rec, POSE)
@@ -229,6 +231,7 @@ class PhysicsBatch:
         "_setter",
         "_getter",
         "_body_ptrs",
+        "_scratch",
         "_vel_io",
         "_force_io",
         "_pose_io",
@@ -357,10 +360,19 @@ class PhysicsBatch:
         t0 = clock() if clock else 0.0
         S = self.substeps
         sub_dt = self.dt / S
-        accel = self.force * self.inv_mass[..., None] + self._gravity_vec  # [B, K, 2]
-        keep = 1.0 - self.drag
-        self._vel_dyn[..., :2] = self.vel * keep[..., None] + accel * sub_dt
-        self._vel_dyn[..., 2] = self.angvel * keep + self.torque * self.inv_moment * sub_dt
+        # v' = v (1 - drag) + (f / m + g) dt, w' = w (1 - drag) + t / I dt, in scratch arrays: at large B
+        # a fresh temporary per operation costs more in page faults than the arithmetic.
+        accel, moved, keep, turn = self._scratch
+        np.multiply(self.force, self.inv_mass[..., None], out=accel)
+        np.add(accel, self._gravity_vec, out=accel)  # [B, K, 2]
+        np.subtract(1.0, self.drag, out=keep)
+        np.multiply(self.vel, keep[..., None], out=moved)
+        np.multiply(accel, sub_dt, out=accel)
+        np.add(moved, accel, out=self._vel_dyn[..., :2])
+        np.multiply(self.torque, self.inv_moment, out=turn)
+        np.multiply(turn, sub_dt, out=turn)
+        np.multiply(self.angvel, keep, out=keep)
+        np.add(keep, turn, out=self._vel_dyn[..., 2])
         lib = C[1]
         each, space_step, setter, getter = lib.cpSpaceEachBody, lib.cpSpaceStep, self._setter, self._getter
         vel, vel_data = self._vel_io.rewind(), self._vel_io.data

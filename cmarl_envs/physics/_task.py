@@ -86,6 +86,13 @@ class PhysicsTask(BatchedTask):
         unit = actions.astype(np.float64) if self.continuous_actions else self._table[actions]
         return unit * (self.force_multiplier * self.force_scale)[..., None]
 
+    def apply_agent_forces(self, actions: NDArray[np.generic]) -> None:
+        """Hold :meth:`agent_forces` on the agents (the world's first ``n_agents`` bodies), written in place."""
+        unit = actions.astype(np.float64) if self.continuous_actions else self._table[actions]
+        np.multiply(
+            unit, (self.force_multiplier * self.force_scale)[..., None], out=self.world.force[:, : self.n_agents]
+        )
+
 
 def force_scale_feature(n_agents: int) -> ContextFeature:
     """Per-agent actuator strength: each agent's force is multiplied by its entry."""

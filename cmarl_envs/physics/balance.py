@@ -169,7 +169,7 @@ class BalanceTask(PhysicsTask):
 
     def step(self, actions: NDArray[Any]) -> None:
         w = self.world
-        w.force[:, : self.n_agents] = self.agent_forces(actions)
+        self.apply_agent_forces(actions)
         w.step()
         dist = self._goal_distance()
         self._ground = self._touches_floor()

@@ -140,6 +140,7 @@ class DispersionTask(PhysicsTask):
         self.food = np.zeros((num_envs, n_food, 2))
         self.eaten = np.zeros((num_envs, n_food), bool)
         self._individual = np.zeros((num_envs, n_agents))
+        self._gaps = (np.empty((num_envs, n_agents, n_food)), np.empty((num_envs, n_agents, n_food)))
 
     def colliding_bodies(self) -> int:
         return 0  # the agents pass through each other
@@ -175,16 +176,18 @@ class DispersionTask(PhysicsTask):
 
     def step(self, actions: NDArray[Any]) -> None:
         w = self.world
-        w.force[:, : self.n_agents] = self.agent_forces(actions)
+        self.apply_agent_forces(actions)
         w.step()
         self._eat()
 
     def _eat(self) -> None:
         """VMAS's shared and individual eating rewards, then ``eaten |= anyone on it``."""
         pos = self.world.pos
-        # dx^2 + dy^2 per axis: the same sum, bit for bit, as einsum over a [B, n, F, 2] gap, a third of its cost
-        dx = pos[:, : self.n_agents, 0, None] - self.food[:, None, :, 0]  # [B, n, F]
-        dy = pos[:, : self.n_agents, 1, None] - self.food[:, None, :, 1]
+        # dx^2 + dy^2 per axis: the same sum, bit for bit, as einsum over a [B, n, F, 2] gap, a third of its
+        # cost, in scratch arrays (at large B fresh temporaries cost more in page faults than the arithmetic)
+        dx, dy = self._gaps
+        np.subtract(pos[:, : self.n_agents, 0, None], self.food[:, None, :, 0], out=dx)  # [B, n, F]
+        np.subtract(pos[:, : self.n_agents, 1, None], self.food[:, None, :, 1], out=dy)
         dx *= dx
         dy *= dy
         dx += dy
@@ -211,8 +214,9 @@ class DispersionTask(PhysicsTask):
         obs = np.empty((self.num_envs, n, self.obs_dim), np.float32)  # [B, n, 4 + 3F]
         obs[:, :, 0:2] = pos
         obs[:, :, 2:4] = w.vel[:, :n]
-        obs[:, :, 4::3] = self.food[:, None, :, 0] - pos[:, :, 0, None]  # [B, n, F]
-        obs[:, :, 5::3] = self.food[:, None, :, 1] - pos[:, :, 1, None]
+        rel = self._gaps[0]  # scratch [B, n, F]
+        obs[:, :, 4::3] = np.subtract(self.food[:, None, :, 0], pos[:, :, 0, None], out=rel)
+        obs[:, :, 5::3] = np.subtract(self.food[:, None, :, 1], pos[:, :, 1, None], out=rel)
         obs[:, :, 6::3] = self.eaten[:, None, :]
         return obs
 

@@ -268,7 +268,7 @@ class PassageTask(PhysicsTask):
 
     def step(self, actions: NDArray[Any]) -> None:
         w = self.world
-        w.force[:, :N_AGENTS] = self.agent_forces(actions)
+        self.apply_agent_forces(actions)
         w.step()
         dist = self._goal_distance()
         shaping = SHAPING_FACTOR * (self.prev_dist - dist)  # [B, n]

@@ -178,7 +178,7 @@ class ReverseTransportTask(PhysicsTask):
 
     def step(self, actions: NDArray[Any]) -> None:
         w = self.world
-        w.force[:, : self.n_agents] = self.agent_forces(actions)
+        self.apply_agent_forces(actions)
         w.step()
         dist = self._goal_distance()
         self._on_goal = self._goal_overlaps_package()

@@ -178,7 +178,7 @@ class WheelTask(PhysicsTask):
 
     def step(self, actions: NDArray[Any]) -> None:
         w = self.world
-        w.force[:, : self.n_agents] = self.agent_forces(actions)
+        self.apply_agent_forces(actions)
         w.step()
         self._error = np.abs(np.abs(w.angvel[:, self.LINE]) - self.desired_velocity)
         self._error_sum += self._error
