@@ -34,8 +34,8 @@ def copy_tree(value: Any) -> Any:
         return value
     if kind is dict:
         return {k: copy_tree(v) for k, v in value.items()}
-    if kind is list:
-        return [copy_tree(v) for v in value]
+    if kind is list:  # a per-entity feature or a permutation: mostly atoms, copied without a call each
+        return [v if type(v) in _ATOMS else copy_tree(v) for v in value]
     if kind is tuple:
         return tuple(copy_tree(v) for v in value)
     return copy.deepcopy(value)

@@ -156,3 +156,24 @@ def test_native_vector_env_matches_single_envs(name):
             sobs[i], r, te, tr, _ = e.step(a[i])
             assert vrew[i] == pytest.approx(r) and vterm[i] == te and vtrunc[i] == tr
         done = vterm | vtrunc
+
+
+def test_vector_infos_hold_copies_of_the_ended_contexts():
+    # callers keep infos across steps: the context an ended episode reports must not alias the
+    # engine's live one, nor share its per-entity lists (copy_tree's fast path for lists of atoms)
+    env = gymnasium.make_vec(gym_id("dispersion"), num_envs=3, max_cycles=4)
+    env.reset(seed=0)
+    eng = env.unwrapped.engine if hasattr(env, "unwrapped") else env.engine
+    live = [json.loads(json.dumps(c)) for c in eng.contexts]
+    for _ in range(4):
+        _, _, term, trunc, info = env.step(np.zeros((3, env.single_action_space.shape[0]), np.int64))
+    assert (term | trunc).all()
+    for b in range(3):
+        reported = info["context"][b]
+        assert reported == live[b] and reported is not eng.contexts[b]
+        lists = [k for k, v in reported.items() if isinstance(v, list)]
+        assert "agent_to_entity" in lists
+        for k in lists:
+            assert reported[k] is not eng.contexts[b][k]
+            reported[k].append(-1)  # a caller editing its info leaves the engine's context alone
+        assert eng.contexts[b] == live[b]
