@@ -27,11 +27,10 @@ from pathlib import Path
 
 import gymnasium
 import numpy as np
+from physics_throughput import cpu_seconds
 
 import cmarl_envs
 from cmarl_envs.wrappers import JointAgentEnv
-
-TICK = os.sysconf("SC_CLK_TCK")
 
 
 def tree_pids(root: int) -> list[int]:
@@ -55,14 +54,7 @@ def tree_pids(root: int) -> list[int]:
 
 def tree_cpu_seconds(root: int) -> float:
     """User plus system CPU seconds of ``root``'s live process tree."""
-    total = 0
-    for pid in tree_pids(root):
-        try:
-            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        total += int(fields[11]) + int(fields[12])  # utime, stime (fields 14 and 15 of stat)
-    return total / TICK
+    return sum(cpu_seconds(pid) or 0.0 for pid in tree_pids(root))  # a process gone meanwhile counts 0
 
 
 def factory(task: str, max_cycles: int, continuing: bool):

@@ -439,7 +439,8 @@ class PhysicsBatch:
         # Per axis on the [B * K] strided columns: 1-D reductions and clips are several times
         # cheaper than the same on the [B, K, 2] view. NaN fails every compare: it counts as
         # moved and is written back as it is, as np.clip leaves it.
-        columns = (self._state.reshape(-1, 6)[:, 1], self._state.reshape(-1, 6)[:, 2])  # x, y of every body
+        records = self._state.reshape(-1, 6)  # (angle, x, y, vx, vy, w) of every body
+        columns = (records[:, 1], records[:, 2])
         bounds = list(zip(self._low.tolist(), self._high.tolist()))
         if all(col.min() >= lo and col.max() <= hi for col, (lo, hi) in zip(columns, bounds)):
             return

@@ -81,13 +81,9 @@ class PhysicsTask(BatchedTask):
     def team_reward(self) -> NDArray[np.float64]:
         return self._reward
 
-    def agent_forces(self, actions: NDArray[np.generic]) -> NDArray[np.float64]:
-        """``[B, n, 2]`` forces for entity-order actions."""
-        unit = actions.astype(np.float64) if self.continuous_actions else self._table[actions]
-        return unit * (self.force_multiplier * self.force_scale)[..., None]
-
     def apply_agent_forces(self, actions: NDArray[np.generic]) -> None:
-        """Hold :meth:`agent_forces` on the agents (the world's first ``n_agents`` bodies), written in place."""
+        """Hold the ``[B, n, 2]`` forces of entity-order ``actions`` on the agents (the world's first
+        ``n_agents`` bodies), written in place."""
         unit = actions.astype(np.float64) if self.continuous_actions else self._table[actions]
         np.multiply(
             unit, (self.force_multiplier * self.force_scale)[..., None], out=self.world.force[:, : self.n_agents]

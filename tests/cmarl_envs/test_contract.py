@@ -163,7 +163,7 @@ def test_vector_infos_hold_copies_of_the_ended_contexts():
     # engine's live one, nor share its per-entity lists (copy_tree's fast path for lists of atoms)
     env = gymnasium.make_vec(gym_id("dispersion"), num_envs=3, max_cycles=4)
     env.reset(seed=0)
-    eng = env.unwrapped.engine if hasattr(env, "unwrapped") else env.engine
+    eng = env.unwrapped.engine
     live = [json.loads(json.dumps(c)) for c in eng.contexts]
     for _ in range(4):
         _, _, term, trunc, info = env.step(np.zeros((3, env.single_action_space.shape[0]), np.int64))
