@@ -4,7 +4,7 @@ Layout (the study's since issue 10, kept so that its checkpoints still resume)::
 
     <root>/step-000050000/model.zip           # model.save
     <root>/step-000050000/replay_buffer.zip   # model.save_replay_buffer (a zip of .npy arrays, no pickle)
-    <root>/step-000050000/progress.json       # {"curve", "train_seconds", "resumes", "next_eval"}
+    <root>/step-000050000/progress.json       # {"curve", "train_seconds", "resumes", "next_eval", "segments"}
 
 A folder is written under a hidden temporary name and renamed into place only when whole, so a
 kill at any point leaves the previous checkpoint intact; then the older ones are deleted.
@@ -33,8 +33,9 @@ def replay_file(folder: Path) -> Path:
 
 
 def new_progress() -> dict[str, Any]:
-    """The progress of a run that has not started: no curve point yet, the first evaluation due at step 0."""
-    return {"curve": [], "train_seconds": 0.0, "resumes": 0, "next_eval": 0}
+    """The progress of a run that has not started: no curve point yet, the first evaluation due at step 0,
+    no training segment (one per start or resume: the commit that ran it, its steps and seconds)."""
+    return {"curve": [], "train_seconds": 0.0, "resumes": 0, "next_eval": 0, "segments": []}
 
 
 def _step(folder: Path) -> int:

@@ -1,8 +1,10 @@
 """A run's result record: one JSON file per run, the format ``benchmarks/study_report.py`` builds its pages from.
 
 Fields: ``run, cell, task, label, algo, seed, budget, env_id, env_kwargs, algo_kwargs, metric,
-group, commit, machine, eval, finished`` (what ran, where and when), then the outcome ``steps,
-train_seconds, resumes, curve, final_train, final_test, torch, hparams``. ``curve`` is a list of
+group, commit, machine, eval, finished`` (what ran, where and when; ``commit`` is the one that finished
+it), then the outcome ``steps, train_seconds, resumes, segments, curve, final_train, final_test, torch,
+hparams``. ``segments`` lists each start or resume as ``{"commit", "from_steps", "to_steps",
+"train_seconds"}`` (a run that spans sessions can span commits). ``curve`` is a list of
 ``{"steps", "return_mean", <metric>...}``; ``final_train`` and ``final_test`` are greedy
 evaluations on ``"train"`` and ``"test"`` contexts.
 """

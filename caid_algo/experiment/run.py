@@ -15,6 +15,11 @@ The one implementation behind ``benchmarks/study.py``, ``python -m caid_algo.tra
   are reseeded (a new seed per resume, so the resumed run does not replay its first contexts);
 - at the end, greedy evaluations on ``"train"`` (:data:`FINAL_SEED`) and ``"test"``
   (:data:`TEST_SEED`) contexts, the final model ``final.zip`` beside the checkpoints, the record.
+
+A run that spans sessions can span commits: the record's ``segments`` list, for each start or
+resume, the commit that trained it, the steps it went from and to, and its training seconds (the
+steps after its last checkpoint, lost with the process, are not in it). A resume from a checkpoint
+written before segments were recorded starts the list with one segment of commit ``None``.
 """
 
 from __future__ import annotations
@@ -165,6 +170,7 @@ def train_run(
     tensorboard_log: str | None = None,
     verbose: int = 0,
     device: str = "auto",
+    commit: str | None = None,
 ) -> dict[str, Any]:
     """Train (or resume from ``ckpts``) the run ``spec`` and return its outcome (the record less its header).
 
@@ -175,7 +181,9 @@ def train_run(
     :param tensorboard_log: tensorboard folder (also for a resumed run).
     :param verbose: the model's verbosity (1 prints SB3's table).
     :param device: where the networks go.
-    :return: ``steps, train_seconds, resumes, curve, final_train, final_test, torch, hparams``.
+    :param commit: the commit this segment of the run trains with (default
+        :func:`~caid_algo.experiment.record.source_commit`).
+    :return: ``steps, train_seconds, resumes, segments, curve, final_train, final_test, torch, hparams``.
     """
     import torch
 
@@ -198,6 +206,10 @@ def train_run(
                          **spec.algo_kwargs)  # fmt: skip
     else:
         model.tensorboard_log, model.verbose = tensorboard_log, verbose
+    if "segments" not in progress:  # a checkpoint written before segments were recorded
+        progress["segments"] = [_segment(None, 0, model.num_timesteps, progress["train_seconds"])]
+    segment = _segment(commit or source_commit(), model.num_timesteps, model.num_timesteps, 0.0)
+    progress["segments"].append(segment)
     segment_start, seconds_before = time.perf_counter(), progress["train_seconds"]
     curve = _curve_callback(model, spec, progress, eval_env, hooks)
     tb_name = f"{spec.name}"
@@ -207,9 +219,11 @@ def train_run(
                     reset_num_timesteps=False)  # fmt: skip
         if model.num_timesteps >= next_ckpt:  # also at the budget when it is a checkpoint step: a longer rerun resumes
             progress["train_seconds"] = seconds_before + time.perf_counter() - segment_start
-            progress["steps"] = model.num_timesteps
+            progress["steps"] = segment["to_steps"] = model.num_timesteps
+            segment["train_seconds"] = time.perf_counter() - segment_start
             hooks.on_checkpoint(ckpts.write(model, progress), model.num_timesteps)
     train_seconds = seconds_before + time.perf_counter() - segment_start
+    segment["to_steps"], segment["train_seconds"] = model.num_timesteps, time.perf_counter() - segment_start
     point = {"steps": model.num_timesteps, **model.evaluate(spec.eval_episodes, env=eval_env, seed=EVAL_SEED)}
     # the curve ends with the final model's point; when the budget is a multiple of eval_every the callback took
     # one at this step already (before any update that followed it), and a step gets one point, not two
@@ -225,12 +239,17 @@ def train_run(
         env.close()
     return {
         "steps": model.num_timesteps, "train_seconds": train_seconds, "resumes": progress["resumes"],
-        "curve": progress["curve"], "final_train": final_train, "final_test": final_test,
-        "torch": torch.__version__, "hparams": model.hparams,
+        "segments": progress["segments"], "curve": progress["curve"], "final_train": final_train,
+        "final_test": final_test, "torch": torch.__version__, "hparams": model.hparams,
     }  # fmt: skip
 
 
-_OUTCOME = ("steps", "train_seconds", "resumes", "curve", "final_train", "final_test", "torch", "hparams")
+_OUTCOME = ("steps", "train_seconds", "resumes", "segments", "curve", "final_train", "final_test", "torch", "hparams")
+
+
+def _segment(commit: str | None, from_steps: int, to_steps: int, seconds: float) -> dict[str, Any]:
+    """One start or resume of a run: the commit it trained with, the steps it covered, its training seconds."""
+    return {"commit": commit, "from_steps": from_steps, "to_steps": to_steps, "train_seconds": seconds}
 
 
 def random_run(spec: RunSpec) -> dict[str, Any]:
@@ -240,7 +259,7 @@ def random_run(spec: RunSpec) -> dict[str, Any]:
     final_test = random_policy(envs[1], spec.final_episodes, TEST_SEED + spec.seed)
     for env in envs:
         env.close()
-    return {"steps": 0, "train_seconds": 0.0, "resumes": 0, "curve": [{"steps": 0, **final_train}],
+    return {"steps": 0, "train_seconds": 0.0, "resumes": 0, "segments": [], "curve": [{"steps": 0, **final_train}],
             "final_train": final_train, "final_test": final_test, "torch": "", "hparams": {}}  # fmt: skip
 
 
@@ -266,8 +285,9 @@ def execute(
     :return: the record.
     """
     ckpts = Checkpoints(Path(checkpoints) / spec.name)
-    outcome = random_run(spec) if spec.algo == RANDOM else train_run(spec, ckpts, hooks, **train_options)
-    record = make_record(spec, outcome, commit or source_commit(), machine_name or machine())
+    commit = commit or source_commit()
+    outcome = random_run(spec) if spec.algo == RANDOM else train_run(spec, ckpts, hooks, commit=commit, **train_options)
+    record = make_record(spec, outcome, commit, machine_name or machine())
     if hooks is not None:
         hooks.on_finished(ckpts.root, record)
     if results is not None:

@@ -87,6 +87,7 @@ def test_resume_after_an_interruption_equals_the_uninterrupted_run(tmp_path: Pat
         "steps",
         "train_seconds",
         "resumes",
+        "segments",
         "curve",
         "final_train",
         "final_test",
@@ -94,6 +95,37 @@ def test_resume_after_an_interruption_equals_the_uninterrupted_run(tmp_path: Pat
         "hparams",
     }
     assert on_disk["run"] == "balance__qmix__s0" and on_disk["metric"] == "success_mean"
+
+
+def test_the_record_lists_each_segment_with_its_commit(tmp_path: Path) -> None:
+    """A run resumed under another commit says which commit trained which steps."""
+    spec = tiny_spec()
+    with pytest.raises(KeyboardInterrupt):
+        execute(spec, None, tmp_path / "a", commit="first", hooks=StopAtFirstCheckpoint())
+    saved = json.loads((Checkpoints(tmp_path / "a" / spec.name).newest() / "progress.json").read_text())["steps"]
+    assert saved >= 500  # the first checkpoint step (or the episode boundary after it, with one env)
+    resumed = execute(spec, None, tmp_path / "a", commit="second")
+    steps = [(s["commit"], s["from_steps"], s["to_steps"]) for s in resumed["segments"]]
+    assert steps == [("first", 0, saved), ("second", saved, resumed["steps"])] and resumed["commit"] == "second"
+    assert all(s["train_seconds"] > 0 for s in resumed["segments"])
+    whole = execute(spec, None, tmp_path / "whole", commit="first")
+    assert [(s["commit"], s["from_steps"], s["to_steps"]) for s in whole["segments"]] == [("first", 0, whole["steps"])]
+
+
+def test_a_checkpoint_without_segments_resumes_with_an_unrecorded_first_segment(tmp_path: Path) -> None:
+    """Checkpoints written before segments were recorded: the steps before the resume keep commit None."""
+    spec = tiny_spec()
+    with pytest.raises(KeyboardInterrupt):
+        execute(spec, None, tmp_path, commit="old", hooks=StopAtFirstCheckpoint())
+    progress_file = Checkpoints(tmp_path / spec.name).newest() / "progress.json"
+    progress = json.loads(progress_file.read_text())
+    del progress["segments"]
+    progress_file.write_text(json.dumps(progress))
+    resumed = execute(spec, None, tmp_path, commit="new")
+    first, second = resumed["segments"]
+    assert (first["commit"], first["from_steps"], first["to_steps"]) == (None, 0, progress["steps"])
+    assert first["train_seconds"] == progress["train_seconds"]
+    assert (second["commit"], second["from_steps"], second["to_steps"]) == ("new", progress["steps"], resumed["steps"])
 
 
 def test_a_longer_budget_resumes_from_the_checkpoint_at_the_end(tmp_path: Path) -> None:
