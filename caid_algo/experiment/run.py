@@ -218,12 +218,12 @@ def train_run(
         model.learn(min(next_ckpt, spec.budget) - model.num_timesteps, callback=curve, tb_log_name=tb_name,
                     reset_num_timesteps=False)  # fmt: skip
         if model.num_timesteps >= next_ckpt:  # also at the budget when it is a checkpoint step: a longer rerun resumes
-            progress["train_seconds"] = seconds_before + time.perf_counter() - segment_start
-            progress["steps"] = segment["to_steps"] = model.num_timesteps
-            segment["train_seconds"] = time.perf_counter() - segment_start
+            segment.update(to_steps=model.num_timesteps, train_seconds=time.perf_counter() - segment_start)
+            progress["steps"] = model.num_timesteps
+            progress["train_seconds"] = seconds_before + segment["train_seconds"]
             hooks.on_checkpoint(ckpts.write(model, progress), model.num_timesteps)
-    train_seconds = seconds_before + time.perf_counter() - segment_start
-    segment["to_steps"], segment["train_seconds"] = model.num_timesteps, time.perf_counter() - segment_start
+    segment.update(to_steps=model.num_timesteps, train_seconds=time.perf_counter() - segment_start)
+    train_seconds = seconds_before + segment["train_seconds"]
     point = {"steps": model.num_timesteps, **model.evaluate(spec.eval_episodes, env=eval_env, seed=EVAL_SEED)}
     # the curve ends with the final model's point; when the budget is a multiple of eval_every the callback took
     # one at this step already (before any update that followed it), and a step gets one point, not two
