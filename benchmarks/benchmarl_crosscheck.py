@@ -36,6 +36,7 @@ groups by session (autogroup), lowers its session too (as ``benchmarks/study.py`
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import subprocess
@@ -161,12 +162,44 @@ def benchmarl_experiment(cell: Cell, seed: int, budget: int, folder: Path, curve
     cfg.checkpoint_interval = max(per_batch, min(checkpoint_every, budget) // per_batch * per_batch)
     cfg.keep_checkpoints_num, cfg.checkpoint_at_end = 2, True
     cfg.save_folder = str(folder)
-    saved = sorted(folder.glob("*/checkpoints/checkpoint_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
-    cfg.restore_file = str(saved[-1]) if saved else None
+    saved = checkpoints(folder)
+    for path in saved[:-2]:  # BenchMARL forgets, after a restore, the files it saved before it: keep its two
+        path.unlink()
+    saved = saved[-2:]
     task = task_config_registry[cell.task].get_from_yaml()
     mlp = MlpConfig.get_from_yaml()
-    return Experiment(task=task, algorithm_config=algorithm, model_config=mlp, critic_model_config=mlp, seed=seed,
-                      config=cfg, callbacks=[curve])  # fmt: skip
+    while True:
+        cfg.restore_file = str(saved[-1]) if saved else None
+        try:
+            return Experiment(task=task, algorithm_config=algorithm, model_config=mlp, critic_model_config=mlp,
+                              seed=seed, config=cfg, callbacks=[curve])  # fmt: skip
+        except (RuntimeError, EOFError) as e:  # torch.save is not atomic: a kill mid-write leaves a truncated file
+            if not saved or len(saved) == 1:
+                raise
+            print(f"{saved[-1]} does not load ({e}); resuming from {saved[-2].name}", flush=True)
+            saved = saved[:-1]
+
+
+def checkpoints(folder: Path) -> list[Path]:
+    """BenchMARL's checkpoints under ``folder``, oldest first (by frames, not by name)."""
+    return sorted(folder.glob("*/checkpoints/checkpoint_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
+
+
+def config_fingerprints(cell: Cell) -> dict[str, str]:
+    """SHA-256 of each YAML file BenchMARL composes ``cell``'s run from (task, algorithm, experiment, model)."""
+    import benchmarl
+
+    from cmarl_envs.benchmarl import task_yaml
+
+    conf = Path(benchmarl.__file__).parent / "conf"
+    family_name, task = cell.task.split("/")
+    files = {
+        "task": task_yaml(task) if family_name == "cmarl" else conf / "task" / family_name / f"{task}.yaml",
+        "algorithm": conf / "algorithm" / f"{cell.algorithm}.yaml",
+        "experiment": conf / "experiment" / "base_experiment.yaml",
+        "model": conf / "model" / "layers" / "mlp.yaml",
+    }
+    return {k: hashlib.sha256(path.read_bytes()).hexdigest() for k, path in files.items()}
 
 
 def greedy_evaluation(experiment: Any, task: str, distribution: str, episodes: int, seed: int) -> dict[str, float]:
@@ -197,8 +230,9 @@ def check_resumable(folder: Path, settings: dict[str, Any]) -> None:
     record = folder / "cmarl_settings.json"
     if record.exists():
         saved = json.loads(record.read_text())
-        if saved != settings:
-            differ = sorted(k for k in set(saved) | set(settings) if saved.get(k) != settings.get(k))
+        # a folder recorded before a setting was recorded is checked on those it has
+        differ = sorted(k for k in saved if saved[k] != settings.get(k))
+        if differ:
             raise SystemExit(
                 f"{folder}: its checkpoints were made with {', '.join(f'{k}={saved.get(k)!r}' for k in differ)}, "
                 f"this run asks for {', '.join(f'{k}={settings.get(k)!r}' for k in differ)}; delete the folder "
@@ -216,7 +250,9 @@ def run_benchmarl(cell_name: str, seed: int, args: argparse.Namespace) -> dict[s
     folder = args.checkpoints / run
     folder.mkdir(parents=True, exist_ok=True)
     budget = args.budget or cell.budget
-    check_resumable(folder, {"cell": cell_name, "seed": seed, "budget": budget, "cell_settings": repr(cell)})
+    settings = {"cell": cell_name, "seed": seed, "budget": budget, "cell_settings": repr(cell),
+                "eval_episodes": EVAL_EPISODES, "configs": config_fingerprints(cell)}  # fmt: skip
+    check_resumable(folder, settings)
     curve = Curve()
     start = time.time()
     experiment = benchmarl_experiment(cell, seed, budget, folder, curve)
@@ -250,13 +286,15 @@ def run_one(cell_name: str, seed: int, args: argparse.Namespace) -> None:
     out = args.results / f"{run_name(cell_name, seed)}.json"
     write_text_atomic(out, json.dumps(record, indent=1, default=str) + "\n")  # whole or absent
     print(f"wrote {out}", flush=True)
+    for path in checkpoints(args.checkpoints / run_name(cell_name, seed))[:-1]:  # keep the final policy only
+        path.unlink()  # (an off-policy checkpoint holds the whole replay buffer: 1.5 GB at BenchMARL's 1M)
 
 
 def status(args: argparse.Namespace) -> None:
     for name in CELLS:
         for path in sorted(args.checkpoints.glob(f"{name}__s*")):
             done = (args.results / f"{path.name}.json").exists()
-            saved = sorted(path.glob("*/checkpoints/checkpoint_*.pt")) + sorted(path.glob("step-*"))
+            saved = checkpoints(path) + sorted(path.glob("step-*"))  # step-<9 digits>: by name is by steps
             newest = saved[-1].name if saved else "-"
             print(f"{path.name}: {'done' if done else 'in progress'}; newest checkpoint {newest}")
 

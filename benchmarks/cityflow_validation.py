@@ -14,8 +14,12 @@ For each city, from the shipped files:
 4. **Controllers**: full episodes (720 decisions of 5 s, the hour) of fixed-time (30-s
    greens, the source plan's) and max-pressure on the recorded flow (``time_jitter=0``,
    ``demand_scale=1``): vehicles inserted against the file's count, CityFlow's average
-   travel time (``travel_time_with_unfinished``), finished trips' travel time, PyTSC's
+   travel time (``cityflow_travel_time``), finished trips' travel time, PyTSC's
    network queue and speed delay, SUMO's time loss.
+
+   CityFlow's travel time (``cityflow_travel_time``) counts every vehicle due so far from its
+   scheduled departure, those still waiting to enter included; ``travel_time_with_unfinished``
+   counts from SUMO's insertion and leaves them out (both in the table).
 
     python benchmarks/cityflow_validation.py            # writes benchmarks/results/cityflow_validation.json
     python benchmarks/cityflow_validation.py --cities jinan_3x4 --skip-controllers
@@ -189,9 +193,12 @@ def markdown(results: dict) -> str:
         + " |"
     )
     out += ["", "**Controllers**, one episode of the hour on the recorded flow (ATT: CityFlow's average travel time, "
-            "unfinished trips counted to the end; literature: CityFlow, CoordLight's Table II):", "",
-            "| city | controller | inserted / in file | ATT (s) | finished trips' travel time (s) | network queue | "
-            "speed delay | time loss (s) | literature ATT (s) |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+            "every vehicle due from its scheduled departure, unfinished trips and those waiting to enter counted to "
+            "the end; from insertion: the same over the inserted vehicles only, from SUMO's insertion; literature: "
+            "CityFlow, CoordLight's Table II):", "",
+            "| city | controller | inserted / in file | waiting to enter | ATT (s) | ATT from insertion (s) | "
+            "finished trips' travel time (s) | network queue | speed delay | time loss (s) | literature ATT (s) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for c in cities:
         n = results[c]["counts"]["sumo"]["vehicles"]
         lit = results[c]["literature_att"]
@@ -201,7 +208,8 @@ def markdown(results: dict) -> str:
             m = results[c][which]
             ref = lit.get(which.split(" ")[0]) if which.endswith("(4 phases)") else None
             out.append(
-                f"| {NAMES[c]} | {which} | {m['departed']:,} / {n:,} | {m['travel_time_with_unfinished']:.1f} | "
+                f"| {NAMES[c]} | {which} | {m['departed']:,} / {n:,} | {m['vehicles_waiting_to_enter']:,} | "
+                f"{m['cityflow_travel_time']:.1f} | {m['travel_time_with_unfinished']:.1f} | "
                 f"{m['mean_travel_time']:.1f} | {m['network_queue']:.1f} | {m['speed_delay']:.3f} | "
                 f"{m['mean_delay']:.1f} | {'' if ref is None else f'{ref:.1f}'} |"
             )
@@ -228,7 +236,8 @@ def main() -> None:
                 row[which] = controller_episode(city, which)
                 m = row[which]
                 print(f"  {which}: departed {m['departed']} of {row['counts']['sumo']['vehicles']}, "
-                      f"ATT {m['travel_time_with_unfinished']:.1f} s, finished {m['mean_travel_time']:.1f} s, "
+                      f"ATT {m['cityflow_travel_time']:.1f} s (from insertion {m['travel_time_with_unfinished']:.1f}), "
+                      f"waiting {m['vehicles_waiting_to_enter']}, finished {m['mean_travel_time']:.1f} s, "
                       f"queue {m['network_queue']:.1f}, delay {m['speed_delay']:.3f}, "
                       f"{m['wall_s']:.0f} s wall", flush=True)  # fmt: skip
         results[city] = row

@@ -34,7 +34,7 @@ PAPER = {
     "QMIX": {"jinan_3x4": (563.13, 0.507, 338.15), "hangzhou_4x4": (170.58, 0.660, 349.25),
              "newyork_16x1": (496.08, 0.902, 381.57)},
 }  # fmt: skip
-METRICS = (("network_queue_mean", 1), ("speed_delay_mean", 3), ("travel_time_with_unfinished_mean", 1))
+METRICS = (("network_queue_mean", 1), ("speed_delay_mean", 3), ("cityflow_travel_time_mean", 1))
 CONTROLLERS = ("fixed-time", "max-pressure", "fixed-time (4 phases)", "max-pressure (4 phases)")
 COMPARED = ("CAID", "QMIX")
 
@@ -75,7 +75,7 @@ def table(runs: list[Run], validation: dict[str, Any], split: str, mean_ci: Any)
         cols = []
         for c in CITIES:
             m = validation.get(c, {}).get(which)
-            keys = ("network_queue", "speed_delay", "travel_time_with_unfinished")
+            keys = ("network_queue", "speed_delay", "cityflow_travel_time")
             cols += ["-"] * 3 if m is None else [f"{m[k]:.{d}f}" for k, (_, d) in zip(keys, METRICS)]
         lines.append(f"| {which} (ours, recorded flow) | 1 | " + " | ".join(cols) + " |")
     return lines

@@ -119,7 +119,7 @@ def table1():
 
 def city_run(city: str, label: str, seed: int, queue: float) -> dict:
     final = {"return_mean": -queue, "network_queue_mean": queue, "speed_delay_mean": 0.5,
-             "travel_time_with_unfinished_mean": 300.0 + queue}  # fmt: skip
+             "cityflow_travel_time_mean": 300.0 + queue}  # fmt: skip
     return {"group": "table1", "task": city, "label": label, "seed": seed, "metric": "network_queue_mean",
             "final_train": final, "final_test": dict(final)}  # fmt: skip
 
@@ -128,7 +128,7 @@ def test_table1_rows_paper_beside_ours_and_controllers(report, table1):
     runs = [city_run("jinan_3x4", "CAID", s, 100.0 + s) for s in range(3)]
     runs += [city_run("jinan_3x4", "QMIX", s, 200.0 + s) for s in range(2)]
     validation = {"jinan_3x4": {"fixed-time": {"network_queue": 400.0, "speed_delay": 0.6,
-                                               "travel_time_with_unfinished": 460.0}}}  # fmt: skip
+                                               "cityflow_travel_time": 460.0}}}  # fmt: skip
     lines = table1.table(runs, validation, "final_train", report.mean_ci)
     caid = next(line for line in lines if line.startswith("| CAID (ours) |"))
     assert "| 3/0/0 |" in caid and "101.0 [" in caid  # Jinan's three seeds, none elsewhere yet

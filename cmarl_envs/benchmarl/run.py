@@ -17,7 +17,8 @@ def main(argv: list[str] | None = None) -> None:
 
     args = list(sys.argv[1:] if argv is None else argv)
     if not any(a.startswith("hydra.searchpath") for a in args):
-        args.append(f"hydra.searchpath=[file://{CONF_DIR}]")
+        # first: hydra's own flags (--cfg job, -m, ...) may end the command line
+        args.insert(0, f"hydra.searchpath=[file://{CONF_DIR}]")
     sys.argv = [sys.argv[0], *args]  # hydra.main reads its overrides from sys.argv
     hydra_experiment()
 

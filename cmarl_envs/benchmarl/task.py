@@ -43,12 +43,18 @@ class CmarlClass(TaskClass):
     def get_env_fun(
         self, num_envs: int, continuous_actions: bool, seed: int | None, device: Any
     ) -> Callable[[], EnvBase]:
-        """A maker of ``num_envs`` native batched episodes (a ``ParallelEnv`` of them for traffic)."""
+        """A maker of ``num_envs`` native batched episodes (traffic's sharded over one SUMO worker per env).
+
+        Env ``i`` of experiment seed ``s`` gets seed ``s * num_envs + i``: our vector envs seed env ``i``
+        with ``seed + i`` (Gymnasium's rule), so passing ``s`` itself would give seeds ``s`` and ``s + 1``
+        all but one of the same episode streams (VMAS seeds a whole batch from ``s``).
+        """
         config = copy.deepcopy(self.config)
         name = self.name.lower()
         if family(name) == "physics":
             config["continuous_actions"] = continuous_actions
-        return lambda: make_torchrl_env(name, num_envs, device=device, seed=seed, **config)
+        base = None if seed is None else seed * num_envs
+        return lambda: make_torchrl_env(name, num_envs, device=device, seed=base, **config)
 
     def supports_continuous_actions(self) -> bool:
         """Physics tasks take ``continuous_actions=True``."""

@@ -158,7 +158,7 @@ class NativeTorchRLEnv(EnvBase):
 
     # ------------------------------------------------------------------ seeding
     def _set_seed(self, seed: int | None) -> None:
-        # Applied at the next reset of every env, as make_vec's reset(seed=...) does.
+        # Applied at the next reset, as make_vec's reset(seed=...): a partial reset reseeds only its envs.
         self._seed = None if seed is None else check_seed("seed", seed)
 
     # -------------------------------------------------------------------- reset

@@ -230,9 +230,11 @@ class Simulation:
         return int(float(self.api.simulation.getParameter("", "stats.teleports.total")))
 
     def trip_stats(self) -> dict[str, float]:
-        """SUMO's tripinfo aggregates over arrived vehicles: count, mean duration and time loss."""
+        """SUMO's tripinfo aggregates over arrived vehicles: count, mean duration and time loss, and
+        the summed depart delay (insertion time - scheduled departure, s)."""
         get = self.api.simulation.getParameter
-        return {k: float(get("", f"device.tripinfo.{k}")) for k in ("count", "duration", "timeLoss")}
+        keys = ("count", "duration", "timeLoss", "totalDepartDelay")
+        return {k: float(get("", f"device.tripinfo.{k}")) for k in keys}
 
     def running_departures(self) -> NDArray[np.float64]:
         """Departure times of the vehicles now in the network.
@@ -252,9 +254,13 @@ class Simulation:
         self._departures = known
         return np.fromiter(known.values(), float, len(known))
 
-    def pending_count(self) -> int:
+    def running_ids(self) -> tuple[str, ...]:
+        """The vehicles in the network at the last :meth:`running_departures` call (no TraCI query)."""
+        return tuple(self._departures)
+
+    def pending_ids(self) -> tuple[str, ...]:
         """Vehicles due to depart that SUMO could not insert yet (the insertion backlog)."""
-        return len(self.api.simulation.getPendingVehicles())
+        return tuple(self.api.simulation.getPendingVehicles())
 
 
 class LibsumoSimulation(Simulation):

@@ -76,8 +76,10 @@ The family's metrics (:mod:`cmarl_envs.traffic.metrics`) and PyTSC's two network
 the columns of the paper's Table 1: ``network_queue`` (halting vehicles on every lane of the
 network, PyTSC's ``n_queued``) and ``speed_delay`` (1 - the mean over every lane of the lane's
 mean speed / its speed limit, an empty lane counting 0 speed: PyTSC's dimensionless
-``mean_delay``), each averaged over the episode's decision steps; Table 1's travel time is
-CityFlow's average travel time, our ``travel_time_with_unfinished``.
+``mean_delay``), each averaged over the episode's decision steps; and Table 1's travel time,
+CityFlow's average travel time, ``cityflow_travel_time``: every vehicle due so far, from its
+scheduled departure, those still waiting to enter the network included (the family's
+``travel_time_with_unfinished`` counts from SUMO's insertion and leaves those out).
 
 ## Arguments
 ``city`` (``"jinan_3x4"``, ``"hangzhou_4x4"``, ``"newyork_16x1"``; set by the task name) or
@@ -112,7 +114,7 @@ CITY_FEATURES = (
     ),
     ContextFeature(
         "time_jitter", 5.0, 0.0, 60.0, (0.0, 10.0), unit="s",
-        description="each departure moves by a whole number of seconds in [-time_jitter, time_jitter]",
+        description="each departure moves by a whole number of seconds in [-j, j], j = round(time_jitter)",
     ),
     ContextFeature(
         "demand_scale", 1.0, 0.5, 1.5, (0.9, 1.1), unit="fraction",
@@ -178,6 +180,7 @@ class TrafficCityTask(TrafficGridTask):
         )
         self.demand = self.scenario.demand
         self.metrics.network = True  # PyTSC's network-wide queue and delay, Table 1's columns
+        self.metrics.scheduled = self._scheduled_departures
         self.features = CITY_FEATURES + ((SWITCH_FEATURE,) if self.switch else ())
         self.flow: tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]] | None = None
         self._all_lanes_limit: NDArray[np.float64] | None = None
@@ -232,6 +235,11 @@ class TrafficCityTask(TrafficGridTask):
                 [f"v{j}" for j in k], [ids[r] for r in route[k]], depart[k].tolist(), [types[t] for t in vtype[k]]
             )
         self.next_vehicle = stop
+
+    def _scheduled_departures(self, ids: tuple[str, ...]) -> NDArray[np.float64]:
+        """The flow's departure times of vehicles ``ids`` (``v<j>``: the ``j``-th of this hour's draw)."""
+        depart = self.flow[0]
+        return depart[np.fromiter((int(v[1:]) for v in ids), np.int64, len(ids))]
 
     def _advance(self, a: NDArray[np.int64]) -> None:
         super()._advance(a)

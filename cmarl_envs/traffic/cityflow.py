@@ -338,7 +338,8 @@ class CityFlowDemand:
         """One episode's vehicles ``(depart, route, vtype)``, sorted by departure.
 
         :param jitter: PyTSC's randomisation: each departure moves by a whole number of
-            seconds drawn uniformly from ``[-jitter, jitter]``, clipped to ``[0, horizon]``.
+            seconds drawn uniformly from ``[-j, j]``, ``j = round(jitter)`` (Python's rounding:
+            7.6 gives 8, 10.5 gives 10), clipped to ``[0, horizon]``.
         :param scale: demand scale: each vehicle is kept with probability ``min(scale, 1)``;
             above 1, each gets a copy (with its own offset) with probability ``scale - 1``.
         """

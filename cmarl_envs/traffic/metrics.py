@@ -9,8 +9,9 @@ Benchmarks define these differently (see ``docs/traffic.md``); ours are:
   to driving below the ideal speed; depart delay excluded);
 * ``mean_travel_time``: SUMO's mean trip ``duration`` (arrival - depart, s) of the trips
   that finished;
-* ``travel_time_with_unfinished``: CityFlow's average travel time: finished durations and,
-  for vehicles still in the network, the time since their departure, averaged together;
+* ``travel_time_with_unfinished``: finished durations and, for vehicles in the network, the
+  time since they entered it, averaged together (from SUMO's insertion: vehicles still
+  waiting to enter, and the wait of those that did, are left out);
 * ``vehicles_in_network``: vehicles still driving at the end; ``vehicles_waiting_to_enter``:
   vehicles due to depart that SUMO could not insert yet; ``finished_trips``; ``departed``;
 * ``teleports``: vehicles SUMO teleported so far (0 unless ``time_to_teleport`` is set
@@ -23,17 +24,26 @@ columns of the CAID paper's Table 1 with the travel time above:
   lane of the network (PyTSC's ``n_queued``, CityFlow's lane waiting counts summed);
 * ``speed_delay``: the time average of 1 - the mean, over every lane, of the lane's mean
   speed / its speed limit, an empty lane counting as speed 0 (PyTSC's ``mean_delay``;
-  dimensionless, in [0, 1]).
+  dimensionless, in [0, 1]);
+* ``cityflow_travel_time``: CityFlow's average travel time (``Engine::getAverageTravelTime``),
+  s: over every vehicle due so far, finished or not, the time from its *scheduled* departure
+  to its arrival, or to now. Unlike ``travel_time_with_unfinished`` it counts the vehicles
+  waiting to enter and the time they waited, as CityFlow does (its vehicles exist, and their
+  clock runs, from the flow's time on, in the road's entry buffer).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from cmarl_envs.traffic._sumo import Simulation
 
 #: the network-wide metrics of the CityFlow cities (``EpisodeMetrics(network=True)``).
-NETWORK_METRIC_NAMES = ("network_queue", "speed_delay")
+NETWORK_METRIC_NAMES = ("network_queue", "speed_delay", "cityflow_travel_time")
 
 METRIC_NAMES = (
     "mean_queue",
@@ -54,11 +64,19 @@ class EpisodeMetrics:
 
     :param n_signals: signals in the network (for the per-signal queue).
     :param network: also report :data:`NETWORK_METRIC_NAMES` (fed by :meth:`add_network`).
+    :param scheduled: with ``network``: the scheduled departures (s) of the given vehicle ids,
+        for ``cityflow_travel_time``.
     """
 
-    def __init__(self, n_signals: int, network: bool = False) -> None:
+    def __init__(
+        self,
+        n_signals: int,
+        network: bool = False,
+        scheduled: Callable[[Sequence[str]], NDArray[np.float64]] | None = None,
+    ) -> None:
         self.n_signals = n_signals
         self.network = network
+        self.scheduled = scheduled
         self.reset()
 
     def reset(self) -> None:
@@ -93,15 +111,19 @@ class EpisodeMetrics:
     def _trip_summary(self, sim: Simulation | None) -> dict[str, Any]:
         if sim is None or not sim.started or self.samples == 0:
             counts = ("finished_trips", "departed", "vehicles_in_network", "vehicles_waiting_to_enter", "teleports")
-            return {k: 0 if k in counts else 0.0 for k in METRIC_NAMES}
+            out: dict[str, Any] = {k: 0 if k in counts else 0.0 for k in METRIC_NAMES}
+            if self.network:
+                out["cityflow_travel_time"] = 0.0
+            return out
         trips = sim.trip_stats()
         finished = int(trips["count"])
         running = sim.running_departures()
+        pending = sim.pending_ids()
         now = sim.time
         unfinished_time = float((now - running).sum())
         total = finished + len(running)
         mean_queue = self.queue_sum / self.samples
-        return {
+        out = {
             "mean_queue": mean_queue,
             "mean_queue_per_signal": mean_queue / self.n_signals,
             "mean_delay": trips["timeLoss"] if finished else 0.0,
@@ -110,6 +132,23 @@ class EpisodeMetrics:
             "finished_trips": finished,
             "departed": total,
             "vehicles_in_network": len(running),
-            "vehicles_waiting_to_enter": sim.pending_count(),
+            "vehicles_waiting_to_enter": len(pending),
             "teleports": self.teleports,
         }
+        if self.network:
+            out["cityflow_travel_time"] = self._cityflow_travel_time(sim, trips, pending, now)
+        return out
+
+    def _cityflow_travel_time(
+        self, sim: Simulation, trips: dict[str, float], pending: tuple[str, ...], now: float
+    ) -> float:
+        """CityFlow's average travel time, from the queries :meth:`_trip_summary` made (none more)."""
+        if self.scheduled is None:
+            raise RuntimeError("cityflow_travel_time needs the scheduled departures: EpisodeMetrics(scheduled=...)")
+        finished = int(trips["count"])
+        unfinished = sim.running_ids() + pending
+        # SUMO's duration runs from the insertion; the depart delay is the wait before it
+        finished_time = trips["duration"] * finished + trips["totalDepartDelay"]
+        unfinished_time = float((now - self.scheduled(unfinished)).sum())
+        total = finished + len(unfinished)
+        return (finished_time + unfinished_time) / total if total else 0.0

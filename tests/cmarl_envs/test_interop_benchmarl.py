@@ -94,3 +94,19 @@ def test_hydra_run_path_qmix_on_protoss(tmp_path, monkeypatch):
     monkeypatch.setattr("sys.argv", ["run"])
     run_main(["algorithm=qmix", "task=cmarl/protoss_5_vs_5", *(f"{k}={v}" for k, v in overrides.items())])
     assert list(tmp_path.glob("qmix_protoss_5_vs_5_mlp__*")), "the experiment ran and made its folder"
+
+
+def test_experiment_seeds_get_disjoint_episode_streams():
+    """Env ``i`` of seed ``s`` is seeded ``s * num_envs + i``: seed 1 is not seed 0 shifted by one env."""
+    task = CmarlTask.BALANCE.get_from_yaml()
+    first = {s: task.get_env_fun(4, False, s, "cpu")().reset() for s in (0, 1)}
+    obs = {s: td["agents", "observation"] for s, td in first.items()}
+    assert not (obs[1][0] == obs[0][1]).all(), "seed 1's env 0 replays seed 0's env 1"
+    same = cmarl_envs.torchrl.make_torchrl_env("balance", 4, seed=0, **task.config).reset()
+    assert (same["agents", "observation"] == obs[0]).all(), "seed 0 is make_torchrl_env's seed 0"
+
+
+def test_hydra_flags_may_end_the_command_line(capsys, monkeypatch):
+    monkeypatch.setattr("sys.argv", ["run"])
+    run_main(["algorithm=mappo", "task=cmarl/balance", "--cfg", "job"])  # prints the config, runs nothing
+    assert "max_cycles" in capsys.readouterr().out, "hydra printed the composed config"

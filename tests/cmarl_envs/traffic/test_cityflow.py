@@ -147,6 +147,33 @@ def test_every_vehicle_is_inserted_and_context_draws_the_flow(small, tmp_path):
     env.close()
 
 
+def test_cityflow_travel_time_runs_from_the_schedule_and_counts_the_vehicles_waiting_to_enter(tmp_path):
+    """CityFlow's average travel time (``Engine::getAverageTravelTime``), against a per-vehicle count."""
+    we = west_east_flows()[0]["route"]
+    due = [{"vehicle": VEHICLE, "route": we, "interval": 1.0, "startTime": 0, "endTime": 0}] * 30  # all due at 0
+    roadnet, flow = write_dataset(tmp_path, flows=due)
+    env = cmarl_envs.make("traffic_cityflow", roadnet_file=roadnet, flow_file=flow, max_cycles=120,
+                          delta_time=1, yellow_time=1, min_green=1)  # fmt: skip
+    env.reset(seed=0, options={"context": {"flow_seed": 0, "time_jitter": 0.0, "demand_scale": 1.0}})
+    task, arrival, waited = env.task, {}, 0
+    scheduled = task.flow[0]
+    for _ in range(120):
+        *_, infos = env.step({a: 0 for a in env.agents})
+        api = task.sim.api  # SUMO starts at the first step
+        now, present = task.sim.time, set(api.vehicle.getIDList()) | set(api.simulation.getPendingVehicles())
+        # SUMO stamps an arrival with the start of the 1-s step in which it happened
+        arrival.update({j: now - 1 for j in range(task.next_vehicle) if f"v{j}" not in present and j not in arrival})
+        stats = task.metrics.summary(task.sim)
+        waited = max(waited, stats["vehicles_waiting_to_enter"])
+        expected = np.mean([arrival.get(j, now) - scheduled[j] for j in range(task.next_vehicle)])
+        # SUMO reports the finished trips' mean duration to 0.01 s
+        assert stats["cityflow_travel_time"] == pytest.approx(expected, abs=0.01), now
+    assert waited > 10 and 0 < len(arrival) < 30, "some waited to enter, some finished"
+    # the family's own travel time counts from the insertion: it leaves out the wait and the waiting
+    assert stats["travel_time_with_unfinished"] < stats["cityflow_travel_time"]
+    env.close()
+
+
 def test_train_and_test_contexts_are_disjoint(small):
     roadnet, flow, _ = small
     env = cmarl_envs.make("traffic_cityflow", roadnet_file=roadnet, flow_file=flow, max_cycles=2)
