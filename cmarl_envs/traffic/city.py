@@ -187,6 +187,7 @@ class TrafficCityTask(TrafficGridTask):
         #: with ``continuing=True``: the running simulation's flow features, and this episode's slice of it
         self._hour: dict[str, Any] | None = None
         self.window = 0
+        self._due: dict[str, float] = {}  # vehicle id -> scheduled departure, of the running flow
 
     def _hour_running(self) -> bool:
         """Whether a continuing simulation has time left for another episode."""
@@ -223,6 +224,7 @@ class TrafficCityTask(TrafficGridTask):
             back = self.demand.reverse[route]
             route = np.where(late & (back >= 0), back, route)
         self.flow = (depart, route, vtype)
+        self._due = dict(zip((f"v{j}" for j in range(len(depart))), depart.tolist()))  # the ids _insert_vehicles gives
         self._reset_signals()
 
     def _insert_vehicles(self, t1: float) -> None:
@@ -238,8 +240,7 @@ class TrafficCityTask(TrafficGridTask):
 
     def _scheduled_departures(self, ids: tuple[str, ...]) -> NDArray[np.float64]:
         """The flow's departure times of vehicles ``ids`` (``v<j>``: the ``j``-th of this hour's draw)."""
-        depart = self.flow[0]
-        return depart[np.fromiter((int(v[1:]) for v in ids), np.int64, len(ids))]
+        return np.fromiter(map(self._due.__getitem__, ids), float, len(ids))  # every step: no per-id Python
 
     def _advance(self, a: NDArray[np.int64]) -> None:
         super()._advance(a)
