@@ -120,28 +120,62 @@ def random_policy(env: Any, episodes: int, seed: int) -> dict[str, float]:
     return {f"{k}_mean": float(np.mean([s[k] for s in stats[:episodes]])) for k in stats[0]}
 
 
+#: the spec fields a run's training depends on; a checkpoint resumes only under the same (the budget may grow)
+TRAINED_WITH = ("algo", "env_id", "seed", "env_kwargs", "algo_kwargs", "n_envs")
+
+
+def trained_with(spec: RunSpec) -> dict[str, Any]:
+    """``spec``'s :data:`TRAINED_WITH` fields, as a checkpoint's progress records them (JSON's types)."""
+    return json.loads(json.dumps({k: getattr(spec, k) for k in TRAINED_WITH}, default=str))
+
+
+def check_trained_with(spec: RunSpec, folder: Path, saved: dict[str, Any] | None) -> None:
+    """Refuse to resume a checkpoint made under other settings (one of before they were recorded passes)."""
+    if saved is None:
+        return
+    asked = trained_with(spec)
+    differ = [k for k in TRAINED_WITH if k in saved and saved[k] != asked[k]]
+    if differ:
+        raise ValueError(
+            f"{spec.name}: checkpoint {folder} was trained with "
+            + ", ".join(f"{k}={saved[k]!r}" for k in differ)
+            + "; this run asks for "
+            + ", ".join(f"{k}={asked[k]!r}" for k in differ)
+            + ": give the run another cell name, or delete the folder to start it afresh"
+        )
+
+
 def _resume(spec: RunSpec, ckpts: Checkpoints, algo_cls: type, env: Any) -> tuple[Any, dict[str, Any]]:
-    """The model and progress of the newest checkpoint, or ``(None, new progress)``; an unreadable one is deleted."""
+    """The model and progress of the newest checkpoint, or ``(None, new progress)``; an unreadable one is deleted,
+    one trained under other settings refused (:func:`check_trained_with`)."""
     newest = ckpts.newest()
     if newest is None:
         return None, new_progress()
     try:
         progress = json.loads((newest / PROGRESS).read_text())
-        if "record" in progress:  # the run had finished: its final model is the checkpoint's
-            return None, progress
+    except (OSError, ValueError) as err:
+        return _discard(spec, newest, err)
+    check_trained_with(spec, newest, progress.get("trained_with"))
+    if "record" in progress:  # the run had finished: its final model is the checkpoint's
+        return None, progress
+    try:
         model = algo_cls.load(str(newest / MODEL), env=env)
         if hasattr(model, "load_replay_buffer"):  # on-policy VMIX keeps no buffer
             model.load_replay_buffer(str(replay_file(newest)))
     except (OSError, ValueError, KeyError) as err:  # e.g. a checkpoint of an older model-file format
-        print(f"{spec.name}: cannot resume from {newest} ({err}); deleting it and starting over", flush=True)
-        shutil.rmtree(newest)
-        return None, new_progress()
+        return _discard(spec, newest, err)
     progress["resumes"] += 1
     # the env resets restart from a seed (unless the save fell on an episode boundary with one env, where the
     # resume is exact and ignores it): a new one, so that the resumed run does not replay its first contexts
     model.seed = spec.seed + RESEED * progress["resumes"]
     print(f"{spec.name}: resuming at {model.num_timesteps:,} steps from {newest}", flush=True)
     return model, progress
+
+
+def _discard(spec: RunSpec, folder: Path, err: Exception) -> tuple[None, dict[str, Any]]:
+    print(f"{spec.name}: cannot resume from {folder} ({err}); deleting it and starting over", flush=True)
+    shutil.rmtree(folder)
+    return None, new_progress()
 
 
 def _curve_callback(model: Any, spec: RunSpec, progress: dict[str, Any], eval_env: Any, hooks: RunHooks) -> Any:
@@ -197,6 +231,7 @@ def train_run(
     # (and a resume restores), so an uninterrupted and a resumed run see the same draws
     train_env, eval_env, test_env = make_vec(spec, "train"), make_vec(spec, "train"), make_vec(spec, "test")
     model, progress = _resume(spec, ckpts, algo_cls, train_env)
+    progress["trained_with"] = trained_with(spec)
     if "record" in progress:
         for env in (train_env, eval_env, test_env):
             env.close()

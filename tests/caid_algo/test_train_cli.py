@@ -128,6 +128,24 @@ def test_a_checkpoint_without_segments_resumes_with_an_unrecorded_first_segment(
     assert (second["commit"], second["from_steps"], second["to_steps"]) == ("new", progress["steps"], resumed["steps"])
 
 
+def test_a_checkpoint_resumes_only_under_the_settings_it_was_trained_with(tmp_path: Path) -> None:
+    """Another seed, env or hyperparameter under the same run name is refused, and the checkpoint kept."""
+    spec = tiny_spec()
+    with pytest.raises(KeyboardInterrupt):
+        execute(spec, None, tmp_path, hooks=StopAtFirstCheckpoint())
+    newest = Checkpoints(tmp_path / spec.name).newest()
+    other = RunSpec(**{**spec.__dict__, "algo_kwargs": {**TINY, "lr": 1e-4}})
+    with pytest.raises(ValueError, match=r"algo_kwargs=.*'lr': 0.0001.*another cell name"):
+        execute(other, None, tmp_path)
+    assert Checkpoints(tmp_path / spec.name).newest() == newest, "the refused checkpoint is not deleted"
+    progress_file = newest / "progress.json"  # a checkpoint of before the settings were recorded resumes
+    progress = json.loads(progress_file.read_text())
+    assert progress["trained_with"]["algo_kwargs"] == TINY and progress["trained_with"]["n_envs"] == 1
+    del progress["trained_with"]
+    progress_file.write_text(json.dumps(progress))
+    assert execute(spec, None, tmp_path)["resumes"] == 1
+
+
 def test_a_longer_budget_resumes_from_the_checkpoint_at_the_end(tmp_path: Path) -> None:
     first = execute(tiny_spec(1000, n_envs=2), None, tmp_path)
     assert first["steps"] == 1000 and Checkpoints(tmp_path / "balance__qmix__s0").newest().name == "step-000001000"
