@@ -174,7 +174,7 @@ def benchmarl_experiment(cell: Cell, seed: int, budget: int, folder: Path, curve
             return Experiment(task=task, algorithm_config=algorithm, model_config=mlp, critic_model_config=mlp,
                               seed=seed, config=cfg, callbacks=[curve])  # fmt: skip
         except (RuntimeError, EOFError) as e:  # torch.save is not atomic: a kill mid-write leaves a truncated file
-            if not saved or len(saved) == 1:
+            if len(saved) < 2:
                 raise
             print(f"{saved[-1]} does not load ({e}); resuming from {saved[-2].name}", flush=True)
             saved = saved[:-1]

@@ -62,3 +62,31 @@ def test_a_folder_resumes_only_under_its_own_settings(xc, tmp_path):
     (other / "exp").mkdir(parents=True)
     with pytest.raises(SystemExit, match="unknown settings"):
         xc.check_resumable(other, settings)
+
+
+def test_a_truncated_newest_checkpoint_falls_back_to_the_one_before(xc, tmp_path, monkeypatch):
+    """BenchMARL's torch.save is not atomic; the older files a restore forgot are pruned to its two."""
+    import benchmarl.experiment
+
+    folder = tmp_path / "run"
+    saved = folder / "exp" / "checkpoints"
+    saved.mkdir(parents=True)
+    for frames in (6_000, 12_000, 18_000):
+        (saved / f"checkpoint_{frames}.pt").write_bytes(b"")
+    tried = []
+
+    class Experiment:  # BenchMARL's, as far as the restore goes: a truncated zip fails in torch.load
+        def __init__(self, config, **kwargs):
+            tried.append(Path(config.restore_file).name)
+            if config.restore_file.endswith("_18000.pt"):
+                raise RuntimeError("PytorchStreamReader failed reading zip archive: failed finding central directory")
+            self.restored = config.restore_file
+
+    monkeypatch.setattr(benchmarl.experiment, "Experiment", Experiment)
+    experiment = xc.benchmarl_experiment(xc.CELLS["balance__mappo_benchmarl"], 0, 1_000_000, folder, xc.Curve())
+    assert tried == ["checkpoint_18000.pt", "checkpoint_12000.pt"]
+    assert experiment.restored.endswith("checkpoint_12000.pt")
+    assert [p.name for p in xc.checkpoints(folder)] == ["checkpoint_12000.pt", "checkpoint_18000.pt"]
+    (saved / "checkpoint_12000.pt").unlink()  # no older file left: the error is the caller's
+    with pytest.raises(RuntimeError, match="PytorchStreamReader"):
+        xc.benchmarl_experiment(xc.CELLS["balance__mappo_benchmarl"], 0, 1_000_000, folder, xc.Curve())

@@ -187,7 +187,8 @@ class TrafficCityTask(TrafficGridTask):
         #: with ``continuing=True``: the running simulation's flow features, and this episode's slice of it
         self._hour: dict[str, Any] | None = None
         self.window = 0
-        self._due: dict[str, float] = {}  # vehicle id -> scheduled departure, of the running flow
+        self._ids: list[str] = []  # of the running flow's vehicles, and their scheduled departures by id
+        self._due: dict[str, float] = {}
 
     def _hour_running(self) -> bool:
         """Whether a continuing simulation has time left for another episode."""
@@ -224,7 +225,8 @@ class TrafficCityTask(TrafficGridTask):
             back = self.demand.reverse[route]
             route = np.where(late & (back >= 0), back, route)
         self.flow = (depart, route, vtype)
-        self._due = dict(zip((f"v{j}" for j in range(len(depart))), depart.tolist()))  # the ids _insert_vehicles gives
+        self._ids = [f"v{j}" for j in range(len(depart))]  # vehicle j of the hour's draw
+        self._due = dict(zip(self._ids, depart.tolist()))
         self._reset_signals()
 
     def _insert_vehicles(self, t1: float) -> None:
@@ -234,7 +236,10 @@ class TrafficCityTask(TrafficGridTask):
         if len(k):
             ids, types = self.demand.route_ids, self.demand.type_ids
             self.sim.add_vehicles(
-                [f"v{j}" for j in k], [ids[r] for r in route[k]], depart[k].tolist(), [types[t] for t in vtype[k]]
+                self._ids[self.next_vehicle : stop],
+                [ids[r] for r in route[k]],
+                depart[k].tolist(),
+                [types[t] for t in vtype[k]],
             )
         self.next_vehicle = stop
 

@@ -136,16 +136,15 @@ class EpisodeMetrics:
             "teleports": self.teleports,
         }
         if self.network:
-            out["cityflow_travel_time"] = self._cityflow_travel_time(sim, trips, pending, now)
+            out["cityflow_travel_time"] = self._cityflow_travel_time(sim, trips, finished, pending, now)
         return out
 
     def _cityflow_travel_time(
-        self, sim: Simulation, trips: dict[str, float], pending: tuple[str, ...], now: float
+        self, sim: Simulation, trips: dict[str, float], finished: int, pending: tuple[str, ...], now: float
     ) -> float:
         """CityFlow's average travel time, from the queries :meth:`_trip_summary` made (none more)."""
         if self.scheduled is None:
             raise RuntimeError("cityflow_travel_time needs the scheduled departures: EpisodeMetrics(scheduled=...)")
-        finished = int(trips["count"])
         unfinished = sim.running_ids() + pending
         # SUMO's duration runs from the insertion; the depart delay is the wait before it
         finished_time = trips["duration"] * finished + trips["totalDepartDelay"]
